@@ -1,0 +1,81 @@
+"""Thin click front end. Each command lives in the module that owns it and is imported lazily,
+so ``pipeline --help`` is instant and a broken optional module cannot break the others.
+
+Exit codes: 0 success, 1 some work failed (others completed), 2 usage / input / config error.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+
+import click
+
+# name -> (module:attribute of a click.Command, one-line help shown by `pipeline --help`)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "all": ("pipeline.commands:all_command",
+            "What `make all` runs: every stage that exists, on the default recordings."),
+    "fk": ("pipeline.commands:fk_command",
+           "Forward kinematics of a robot at one configuration: print the tool pose."),
+    "robots": ("pipeline.commands:robots_command",
+               "Validate every robot config and export the nominal models (YAML + URDF)."),
+    "export": ("pipeline.commands:export_command",
+               "Export a robot config or model.yaml as model.yaml and model.urdf."),
+    "dualbase": ("pipeline.dualbase:command",
+                 "Dual-robot base calibration from three-point wire-sensor measurements."),
+    "plan": ("pipeline.plan:command",
+             "AUBO-i5 straight-line Cartesian planning vs OMPL RRTConnect."),
+}
+
+
+class LazyGroup(click.Group):
+    def list_commands(self, ctx):
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx, name):
+        if name not in COMMANDS:
+            return None
+        target, _ = COMMANDS[name]
+        module, attr = target.split(":")
+        try:
+            return getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as exc:
+            help_text = COMMANDS[name][1]
+
+            @click.command(name=name, help=f"{help_text} [unavailable: {exc}]")
+            def _unavailable():
+                raise click.ClickException(f"command '{name}' is not available: {exc}")
+            return _unavailable
+
+    def format_commands(self, ctx, formatter):
+        rows = [(name, COMMANDS[name][1]) for name in self.list_commands(ctx)]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="cobot-calib-pipeline")
+def cli():
+    """Kinematic calibration pipeline for collaborative robots.
+
+    Typical use: `make all`, then read reports/summary.md. Every command has --help.
+    """
+
+
+def main(argv=None):
+    """Console-script entry point; maps our input errors to exit code 2."""
+    from pipeline.errors import InputError
+
+    try:
+        cli.main(args=argv, standalone_mode=False)
+    except InputError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    except click.exceptions.Abort:
+        click.echo("aborted", err=True)
+        sys.exit(1)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(2 if isinstance(exc, click.UsageError) or exc.exit_code in (1, 2) else exc.exit_code)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    sys.exit(0)

@@ -1,0 +1,126 @@
+"""Pydantic models of the YAML files; unknown keys and wrong types are errors that name the
+file and the key (DESIGN.md §2). :func:`load_yaml` is the one way YAML enters the program."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal, TypeVar
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from pipeline.errors import InputError
+
+M = TypeVar("M", bound=BaseModel)
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+def read_yaml(path: str | Path) -> object:
+    """Parse a YAML file; syntax errors become :class:`InputError` with the line."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError("file not found", file=path) from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        row = mark.line + 1 if mark is not None else None
+        raise InputError(f"invalid YAML: {getattr(exc, 'problem', exc)}", file=path, row=row) from None
+
+
+def validation_error(path: str | Path, exc: ValidationError) -> InputError:
+    """One readable message per pydantic error, each naming the key path."""
+    parts = []
+    for err in exc.errors():
+        key = ".".join(str(p) for p in err["loc"]) or "<top level>"
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key (typo?)"
+        parts.append(f"key '{key}': {msg}")
+    return InputError("; ".join(parts), file=path)
+
+
+def parse(model: type[M], data: object, path: str | Path) -> M:
+    """Validate already-parsed data against ``model``; errors name ``path`` and the key."""
+    if data is None:
+        raise InputError("file is empty", file=path, expected=f"a {model.__name__} mapping")
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise validation_error(path, exc) from None
+
+
+def load_yaml(model: type[M], path: str | Path) -> M:
+    return parse(model, read_yaml(path), path)
+
+
+# --------------------------------------------------------------------------- robot / model
+Matrix4 = list[list[float]]
+
+
+class JointSpec(Strict):
+    name: str
+    type: Literal["revolute", "prismatic"] = "revolute"
+    a: float
+    alpha: float
+    d: float
+    theta: float = 0.0
+    limits: tuple[float, float] | None = None
+    max_velocity: float | None = Field(default=None, gt=0)
+
+    @field_validator("limits")
+    @classmethod
+    def _ordered(cls, v):
+        if v is not None and v[0] > v[1]:
+            raise ValueError(f"limits must be [min, max], got {list(v)}")
+        return v
+
+
+class UrdfSource(Strict):
+    file: str
+    base_link: str
+    tip_link: str
+
+
+def _check_matrix4(v):
+    if v is not None:
+        if len(v) != 4 or any(len(r) != 4 for r in v):
+            raise ValueError("expected a 4×4 matrix (4 rows of 4 numbers)")
+        if [float(x) for x in v[3]] != [0.0, 0.0, 0.0, 1.0]:
+            raise ValueError("last row of a homogeneous transform must be [0, 0, 0, 1]")
+    return v
+
+
+class StdSpec(Strict):
+    joints: list[dict[str, float | None]] | None = None
+    tool_points: list[list[float | None]] | None = None
+    T_world_base: dict[str, float | None] | None = None
+
+
+class ModelFile(Strict):
+    """Robot config (``configs/robots/*.yaml``) and calibrated model (``model.yaml``) — one
+    schema, so any model.yaml can be used wherever a robot is expected."""
+
+    robot: str
+    convention: Literal["standard_dh", "modified_dh"] = "standard_dh"
+    description: str | None = None
+    joints: list[JointSpec] | None = None
+    urdf: UrdfSource | None = None
+    tool_points: list[tuple[float, float, float]] | None = None
+    tool_frame: Matrix4 | None = None
+    T_world_base: Matrix4 | None = None
+    std: StdSpec | None = None
+    source: dict[str, object] | None = None
+
+    _m4_tool = field_validator("tool_frame")(classmethod(lambda cls, v: _check_matrix4(v)))
+    _m4_base = field_validator("T_world_base")(classmethod(lambda cls, v: _check_matrix4(v)))
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        if (self.joints is None) == (self.urdf is None):
+            raise ValueError("give exactly one of 'joints' (a DH table) or 'urdf' (a URDF chain)")
+        return self

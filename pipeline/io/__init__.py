@@ -1,0 +1,1 @@
+"""Readers and writers (the imperative shell's edges)."""

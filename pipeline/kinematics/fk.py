@@ -1,0 +1,129 @@
+"""Batched forward kinematics [2.13–2.17, 1.1, 4.2], vectorised over samples.
+
+Frames are propagated as four ``(N, 3)`` column arrays (x, y, z axes and origin, in the world
+frame) so each joint costs a handful of vector multiply-adds; there is no Python loop over
+samples, only over the (few) joints.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from pipeline.kinematics.model import RobotModel
+
+
+class Frames(NamedTuple):
+    """World-frame axes and origins of DH frames 0..n: each array ``(n + 1, N, 3)``."""
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    o: np.ndarray
+
+
+def as_joint_array(model: RobotModel, q) -> np.ndarray:
+    """Validate joint input: ``(n,)`` or ``(N, n)`` → ``(N, n)`` float array."""
+    q = np.asarray(q, dtype=float)
+    if q.ndim == 1:
+        q = q[None, :]
+    if q.ndim != 2 or q.shape[1] != model.n_joints:
+        raise ValueError(f"{model.name}: expected joint array (N, {model.n_joints}), got shape {q.shape}")
+    return q
+
+
+def _step(model: RobotModel, i: int, qi: np.ndarray, x, y, z, o):
+    """Apply joint i's transform to the frame (x, y, z, o); returns the next frame."""
+    th = model.theta[i] + (0.0 if model.joint_types[i] == "prismatic" else qi)
+    dd = model.d[i] + (qi if model.joint_types[i] == "prismatic" else 0.0)
+    ca, sa = np.cos(model.alpha[i]), np.sin(model.alpha[i])
+    ct = np.cos(th)
+    st = np.sin(th)
+    if np.ndim(ct):
+        ct, st = ct[:, None], st[:, None]
+    if np.ndim(dd):
+        dd = dd[:, None]
+    a = model.a[i]
+    if model.convention == "standard_dh":
+        # Rz(th) Tz(d) Tx(a) Rx(alpha)
+        x1 = ct * x + st * y
+        y1 = ct * y - st * x
+        o1 = o + dd * z + a * x1
+        return x1, ca * y1 + sa * z, ca * z - sa * y1, o1
+    # modified: Rx(alpha) Tx(a) Rz(th) Tz(d)
+    y1 = ca * y + sa * z
+    z1 = ca * z - sa * y
+    o1 = o + a * x
+    x2 = ct * x + st * y1
+    y2 = ct * y1 - st * x
+    return x2, y2, z1, o1 + dd * z1
+
+
+def _base(model: RobotModel, N: int):
+    T = model.T_world_base
+    return tuple(np.broadcast_to(T[:3, c], (N, 3)) for c in range(4))
+
+
+def frames(model: RobotModel, q) -> Frames:
+    """All DH frames 0..n in the world frame, each component ``(n + 1, N, 3)``."""
+    q = as_joint_array(model, q)
+    N, n = q.shape
+    out = np.empty((4, n + 1, N, 3))
+    f = _base(model, N)
+    for c in range(4):
+        out[c, 0] = f[c]
+    for i in range(n):
+        f = _step(model, i, q[:, i], *f)
+        for c in range(4):
+            out[c, i + 1] = f[c]
+    return Frames(*out)
+
+
+def _last_frame(model: RobotModel, q: np.ndarray):
+    f = _base(model, len(q))
+    for i in range(model.n_joints):
+        f = _step(model, i, q[:, i], *f)
+    return f
+
+
+def _compose(x, y, z, o) -> np.ndarray:
+    T = np.zeros((len(o), 4, 4))
+    T[:, :3, 0], T[:, :3, 1], T[:, :3, 2], T[:, :3, 3] = x, y, z, o
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def fk_last(model: RobotModel, q) -> np.ndarray:
+    """``(N, 4, 4)`` world pose of the last joint frame *n* (before ``T_last_tool``)."""
+    q = as_joint_array(model, q)
+    return _compose(*_last_frame(model, q))
+
+
+def fk(model: RobotModel, q) -> np.ndarray:
+    """``(N, 4, 4)`` world pose of the tool frame: ``T_world_base Π ^{i-1}T_i T_last_tool`` [4.2]."""
+    return fk_last(model, q) @ model.T_last_tool
+
+
+def tool_points(model: RobotModel, q, points: np.ndarray | None = None) -> np.ndarray:
+    """World positions of the tool points.
+
+    Returns ``(N, 3)`` when the model has one tool point (or ``points`` is one point), else
+    ``(N, k, 3)``. ``points`` overrides the model's tool points (last-frame coordinates).
+    """
+    q = as_joint_array(model, q)
+    pts = model.tool_points if points is None else np.atleast_2d(np.asarray(points, float))
+    x, y, z, o = _last_frame(model, q)
+    p = (o[:, None, :] + pts[None, :, 0, None] * x[:, None, :]
+         + pts[None, :, 1, None] * y[:, None, :] + pts[None, :, 2, None] * z[:, None, :])
+    return p[:, 0, :] if len(pts) == 1 else p
+
+
+def joint_axes(model: RobotModel, q) -> tuple[np.ndarray, np.ndarray]:
+    """World lines of the joint axes: points and unit directions, each ``(N, n, 3)``.
+
+    Standard DH: joint *i* moves about/along ``z_{i-1}`` through ``o_{i-1}``; modified DH:
+    about ``z_i`` through ``o_i``.
+    """
+    fr = frames(model, q)
+    sl = slice(0, -1) if model.convention == "standard_dh" else slice(1, None)
+    return np.swapaxes(fr.o[sl], 0, 1), np.swapaxes(fr.z[sl], 0, 1)

@@ -1,0 +1,115 @@
+"""Robot configs and calibrated models on disk: ``configs/robots/*.yaml`` and ``model.yaml``
+(DESIGN.md §6, one schema: :class:`pipeline.config.ModelFile`), and ``model.urdf``."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from pipeline import catalog
+from pipeline.config import ModelFile, load_yaml
+from pipeline.errors import InputError
+from pipeline.io.files import atomic_write_text
+from pipeline.kinematics.dh import convert
+from pipeline.kinematics.model import BASE_KEYS, DH_KEYS, RobotModel
+from pipeline.kinematics.urdf import model_from_urdf, to_urdf
+
+
+def model_from_spec(spec: ModelFile, path: str | Path) -> RobotModel:
+    """Build a :class:`RobotModel` from a validated config (``path`` for messages and for
+    resolving a relative URDF path)."""
+    path = Path(path)
+    if spec.urdf is not None:
+        urdf = Path(spec.urdf.file)
+        if not urdf.is_absolute():
+            urdf = (path.parent / urdf).resolve()
+        model = model_from_urdf(urdf, spec.urdf.base_link, spec.urdf.tip_link, name=spec.robot)
+        model = convert(model, spec.convention)
+    else:
+        joints = spec.joints
+        missing = [j.name for j in joints if j.limits is None]
+        if missing:
+            raise InputError(f"joints {missing} have no 'limits'", file=path, key="joints.*.limits",
+                             expected="[min, max] in rad (revolute) or m (prismatic)")
+        vmax = [j.max_velocity for j in joints]
+        model = RobotModel(
+            name=spec.robot, convention=spec.convention,
+            joint_names=[j.name for j in joints], joint_types=[j.type for j in joints],
+            a=[j.a for j in joints], alpha=[j.alpha for j in joints],
+            d=[j.d for j in joints], theta=[j.theta for j in joints],
+            q_min=[j.limits[0] for j in joints], q_max=[j.limits[1] for j in joints],
+            v_max=None if any(v is None for v in vmax) else vmax)
+        if spec.tool_frame is not None:
+            model = model.replace(T_last_tool=np.array(spec.tool_frame, float))
+        if spec.tool_points is None:
+            model = model.replace(tool_points=model.T_last_tool[:3, 3][None])
+    if spec.tool_points is not None:
+        model = model.with_tool_points(spec.tool_points)
+    if spec.T_world_base is not None:
+        model = model.replace(T_world_base=np.array(spec.T_world_base, float))
+    R = model.T_world_base[:3, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
+        raise InputError("T_world_base rotation block is not orthonormal", file=path, key="T_world_base")
+    return model
+
+
+def load_model(name_or_path: str | Path) -> RobotModel:
+    """A robot by name (``configs/robots/<name>.yaml``) or any robot YAML / model.yaml path."""
+    path = catalog.robot_config(name_or_path)
+    return model_from_spec(load_yaml(ModelFile, path), path)
+
+
+def _num(v: float) -> float:
+    return float(np.round(float(v), 15)) if abs(v) > 0 else 0.0
+
+
+def model_to_dict(model: RobotModel, std: dict[str, float | None] | None = None,
+                  source: dict | None = None) -> dict:
+    """The model.yaml contract as a plain dict (SI units). ``std``: 1σ per parameter name
+    (:meth:`RobotModel.parameter_names`), ``None`` where fixed."""
+    joints = []
+    for i in range(model.n_joints):
+        j = {"name": model.joint_names[i], "type": model.joint_types[i]}
+        j.update({k: float(getattr(model, k)[i]) for k in DH_KEYS})
+        j["limits"] = [float(model.q_min[i]), float(model.q_max[i])]
+        if model.v_max is not None:
+            j["max_velocity"] = float(model.v_max[i])
+        joints.append(j)
+    out = {"robot": model.name, "convention": model.convention, "joints": joints,
+           "tool_points": [[float(v) for v in p] for p in model.tool_points],
+           "tool_frame": [[float(v) for v in r] for r in model.T_last_tool],
+           "T_world_base": [[float(v) for v in r] for r in model.T_world_base]}
+    if std is not None:
+        g = std.get
+        out["std"] = {
+            "joints": [{k: g(f"{k}{i + 1}") for k in DH_KEYS} for i in range(model.n_joints)],
+            "tool_points": [[g(f"tool{j + 1}_{c}") for c in "xyz"] for j in range(model.n_tool_points)],
+            "T_world_base": {k: g(f"base_{k}") for k in BASE_KEYS}}
+    if source is not None:
+        out["source"] = source
+    return out
+
+
+def dump_model_yaml(model: RobotModel, std=None, source=None) -> str:
+    header = ("# Kinematic model (pipeline model.yaml contract): SI units (m, rad).\n"
+              f"# convention: {model.convention}; tool_points in the last joint frame.\n")
+    return header + yaml.safe_dump(model_to_dict(model, std, source), sort_keys=False,
+                                   default_flow_style=None, width=120)
+
+
+def write_model_yaml(model: RobotModel, path: str | Path, std=None, source=None) -> Path:
+    """Write ``model.yaml`` atomically."""
+    return atomic_write_text(path, dump_model_yaml(model, std, source))
+
+
+def write_model_urdf(model: RobotModel, path: str | Path) -> Path:
+    """Write ``model.urdf`` atomically."""
+    return atomic_write_text(path, to_urdf(model))
+
+
+def export_model(model: RobotModel, folder: str | Path, std=None, source=None) -> tuple[Path, Path]:
+    """``folder/model.yaml`` and ``folder/model.urdf``."""
+    folder = Path(folder)
+    return (write_model_yaml(model, folder / "model.yaml", std, source),
+            write_model_urdf(model, folder / "model.urdf"))
