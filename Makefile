@@ -30,6 +30,9 @@ all: setup
 test: setup
 	$(PY) -m pytest -n 2 tests
 
+raw: setup
+	$(PY) -m pipeline simulate --config configs/simulation.yaml --raw raw/
+
 bench: setup
 	@mkdir -p reports/benchmarks
 	@set -e; for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b; done

@@ -20,6 +20,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                "Validate every robot config and export the nominal models (YAML + URDF)."),
     "export": ("pipeline.commands:export_command",
                "Export a robot config or model.yaml as model.yaml and model.urdf."),
+    "simulate": ("pipeline.simulate.cli:command",
+                 "Generate realistic raw recordings (Motive CSV + joint logs) with ground truth."),
     "dualbase": ("pipeline.dualbase:command",
                  "Dual-robot base calibration from three-point wire-sensor measurements."),
     "plan": ("pipeline.plan:command",

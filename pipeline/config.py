@@ -124,3 +124,86 @@ class ModelFile(Strict):
         if (self.joints is None) == (self.urdf is None):
             raise ValueError("give exactly one of 'joints' (a DH table) or 'urdf' (a URDF chain)")
         return self
+
+
+# --------------------------------------------------------------------------- raw session (contract)
+class JointsSource(Strict):
+    """Joint log of a session: ``csv`` | ``configs`` | ``rosbag`` | ``libfranka_csv``."""
+
+    file: str
+    format: Literal["csv", "configs", "rosbag", "libfranka_csv"] = "csv"
+    topic: str | None = None            # rosbag: JointState topic (default: the only one)
+    names: list[str] | None = None      # joint names in the log, when they differ from the robot's
+
+
+class MocapSource(Strict):
+    """OptiTrack Motive CSV export of a session."""
+
+    file: str
+    up_axis: Literal["y", "z"] = "y"
+    tool_body: str | None = None                 # rigid body on the flange …
+    tool_markers: list[str] | None = None        # … or its markers by name
+    base_markers: dict[str, str] | None = None   # M1..M6 -> column names in the export
+    base_body: str | None = None                 # auxiliary rigid body of the base markers [3.6–3.8]
+
+
+class StaticTable(Strict):
+    """``kind: static``: a table of static poses (joint columns + x1,y1,z1[,x2,…])."""
+
+    file: str
+    frame: Literal["base", "world"] = "base"
+    joint_columns: list[str] | None = None      # default: the robot's joint names
+    units: Literal["m", "mm"] = "m"
+
+
+class SessionFile(Strict):
+    """``raw/<session>/session.yaml`` (DESIGN.md §4)."""
+
+    robot: str = "panda"
+    kind: Literal["circle", "random", "grid", "sphere", "static"]
+    point: str | None = None
+    repetition: int | None = None
+    tool: list[float] | list[list[float]] | None = None
+    joints: JointsSource | None = None
+    mocap: MocapSource | None = None
+    table: StaticTable | None = None
+    description: str | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.kind == "static":
+            if self.table is None:
+                raise ValueError("kind 'static' needs a 'table' entry")
+        elif self.joints is None:
+            raise ValueError(f"kind '{self.kind}' needs a 'joints' entry")
+        if self.kind == "sphere" and self.point is None:
+            raise ValueError("kind 'sphere' needs 'point' (the socket id)")
+        if self.mocap is not None and self.mocap.tool_body is None and self.mocap.tool_markers is None \
+                and self.kind != "sphere":
+            raise ValueError("mocap needs 'tool_body' or 'tool_markers'")
+        return self
+
+
+# --------------------------------------------------------------------------- pipeline config (contract)
+class Distance(Strict):
+    points: tuple[str, str]
+    value: float = Field(gt=0)          # m
+
+
+class DatasetSpec(Strict):
+    method: Literal["geometric", "mocap", "closed_chain", "closed_chain_nominal_mean", "pso", "dualbase"]
+    sessions: list[str] = Field(min_length=1)
+    repeat_by: Literal["repetition"] | None = None
+    distances: list[Distance] = Field(default_factory=list)
+    fix: list[str] = Field(default_factory=list)      # parameter names held at nominal
+    loss: Literal["linear", "soft_l1", "huber", "cauchy"] = "linear"
+    max_samples: int | None = Field(default=None, gt=0)
+    description: str | None = None
+
+
+class PipelineFile(Strict):
+    """``configs/pipeline.yaml`` (DESIGN.md §5)."""
+
+    robot: str = "panda"
+    datasets: dict[str, DatasetSpec] = Field(default_factory=dict)
+    validation: list[str] = Field(default_factory=list)
