@@ -35,7 +35,7 @@ raw: setup
 
 bench: setup
 	@mkdir -p reports/benchmarks
-	@set -e; for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b; done
+	@set -e; for b in benchmarks/[!_]*.py; do echo "== $$b"; $(PY) $$b; done
 
 clean:
 	rm -rf processed reports .pytest_cache .hypothesis

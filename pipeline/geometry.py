@@ -257,20 +257,24 @@ def rodrigues(axis: np.ndarray, angle: float) -> np.ndarray:
 
 
 def rotation_aligning(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Smallest rotation R with ``R a ∥ b`` (METHOD.md eq. 3.5, safe form).
+    """Smallest rotation R with ``R a ∥ b`` (METHOD.md eq. 3.5, numerically safe).
 
-    ``R = I + [v]x + [v]x² / (1 + c)`` with ``v = a × b``, ``c = a · b`` — identical to
-    ``I + [v]x + (1 − cos φ)[v]x²/‖v‖²`` but without the 0/0 at φ ≈ 0. At φ ≈ π the axis is
-    any unit vector perpendicular to ``a`` (a half-turn about it).
+    Eq. 3.5 is ``R = I + [v]x + (1 − cos φ)[v]x²/‖v‖²`` with ``v = a × b``, ``cos φ = a · b``;
+    for ``cos φ > 0`` it is evaluated as ``I + [v]x + [v]x²/(1 + cos φ)`` (no 0/0 at φ ≈ 0);
+    otherwise as Rodrigues with axis ``v/‖v‖`` and ``φ = atan2(‖v‖, cos φ)``, accurate up to
+    φ = π. Exactly antiparallel vectors get a half-turn about a perpendicular axis.
     """
     a, b = unit(a), unit(b)
     v = np.cross(a, b)
     c = float(a @ b)
-    if c < -1.0 + 1e-12:
+    if c > 0:
+        k = skew(v)
+        return np.eye(3) + k + (k @ k) / (1.0 + c)
+    s = float(np.linalg.norm(v))
+    if s < 1e-300:
         u, _ = orthonormal_basis(a)
         return 2.0 * np.outer(u, u) - np.eye(3)
-    k = skew(v)
-    return np.eye(3) + k + (k @ k) / (1.0 + c)
+    return rodrigues(v / s, np.arctan2(s, c))
 
 
 def quat_to_matrix(q_xyzw: np.ndarray) -> np.ndarray:

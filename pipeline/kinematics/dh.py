@@ -90,8 +90,10 @@ class AxesToDH:
 
     @property
     def degenerate(self) -> list[int]:
-        """1-based indices *i* of DH rows whose common normal was not unique."""
-        return [i + 1 for i, k in enumerate(self.kinds) if k in ("parallel", "coincident")]
+        """1-based indices *i* of DH rows between two joint axes whose common normal was not
+        unique (parallel / coincident axes). The last row, between axis n and the tool's z line,
+        is never listed: there eq. 2.5 fixes the choice from the tool frame."""
+        return [i + 1 for i, k in enumerate(self.kinds[:-1]) if k in ("parallel", "coincident")]
 
 
 def _perp(v: np.ndarray, z: np.ndarray) -> np.ndarray | None:

@@ -8,6 +8,7 @@ offsets end up in ``T_world_base`` (DH frame 0 in the URDF base link) and in ``T
 """
 from __future__ import annotations
 
+import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -139,7 +140,9 @@ def model_from_urdf(path: str | Path, base_link: str, tip_link: str, name: str |
 
 # --------------------------------------------------------------------------- export
 def _origin_xml(T: np.ndarray) -> str:
-    rpy = Rotation.from_matrix(T[:3, :3]).as_euler("xyz")
+    with warnings.catch_warnings():  # gimbal lock: scipy zeroes one angle, the rotation stays exact
+        warnings.simplefilter("ignore", UserWarning)
+        rpy = Rotation.from_matrix(T[:3, :3]).as_euler("xyz")
     f = " ".join
     return (f'<origin xyz="{f(repr(float(v)) for v in T[:3, 3])}" '
             f'rpy="{f(repr(float(v)) for v in rpy)}"/>')

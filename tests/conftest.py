@@ -1,0 +1,18 @@
+"""Shared test setup: make tests/ importable (strategies.py) and locate shared/external."""
+import sys
+from pathlib import Path
+
+import pytest
+
+TESTS = Path(__file__).resolve().parent
+sys.path.insert(0, str(TESTS))
+ROOT = TESTS.parent
+EXTERNAL = ROOT.parent / "shared" / "external"
+
+
+@pytest.fixture
+def external():
+    """Path of the real recordings in ../shared/external (skips when absent)."""
+    if not EXTERNAL.is_dir():
+        pytest.skip(f"real recordings not found at {EXTERNAL}")
+    return EXTERNAL
