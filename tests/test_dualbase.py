@@ -1,0 +1,419 @@
+"""Dual-robot base calibration (pipeline/dualbase.py, METHOD.md §7)."""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+from hypothesis import given, settings, strategies as st
+
+from pipeline import dualbase as db
+from pipeline.errors import InputError
+from pipeline.geometry import make_transform, rodrigues, transform_points
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "configs" / "examples" / "dualbase"
+MM = 1e-3
+SIGMA = 0.1 * MM
+NOMINAL = db.nominal_points(0.45, 0.15, 0.30)
+seeds = st.integers(0, 2**32 - 1)
+
+
+def random_rotation(rng, scale=np.pi):
+    return rodrigues(rng.normal(size=3), rng.uniform(-scale, scale))
+
+
+def truth_bases(rng):
+    """Two bases facing each other ~3.1 m apart and {G} between them (METHOD.md §7)."""
+    T_B2_B1 = make_transform(rodrigues([0, 0, 1], np.pi + rng.normal() * 0.01)
+                             @ random_rotation(rng, 0.002), [3.124, -0.178, 0.145])
+    T_B1_G = make_transform(rodrigues([0, 0, 1], rng.uniform(-0.5, 0.5))
+                            @ random_rotation(rng, 0.002), [1.55, -0.09, -0.15])
+    return {"B1": T_B1_G, "B2": T_B2_B1 @ T_B1_G}, T_B2_B1
+
+
+def one_point(rng, n=14, sigma=SIGMA):
+    """Teach points around a calibration point, as in the shipped example."""
+    p = np.array([1.55, -0.09, 0.0]) + rng.normal(size=3) * 0.05
+    t = p + np.array([-0.45, 0, 0.3]) + rng.uniform([-0.2, -0.35, -0.3], [0.2, 0.35, 0.3], (n, 3))
+    L_true = np.linalg.norm(t - p, axis=1)
+    return p, t, L_true, L_true + rng.normal(size=n) * sigma
+
+
+def write_config(path: Path, text: str | None = None, **geometry) -> Path:
+    g = {"z1_mm": 450.0, "z2_mm": 150.0, "x3_mm": 300.0, **geometry}
+    path.write_text(text or (
+        "robots:\n  - name: B1\n  - name: B2\n"
+        f"geometry: {{z1_mm: {g['z1_mm']}, z2_mm: {g['z2_mm']}, x3_mm: {g['x3_mm']}}}\n"))
+    return path
+
+
+def write_table(path: Path, tab: pd.DataFrame, fmt: str = "%.17g") -> Path:
+    out = pd.DataFrame({c: tab[c] for c in ("robot", "point", "teach", "group")})
+    for c in ("length", "x", "y", "z"):
+        out[f"{c}_mm"] = tab[c] / MM
+    out.to_csv(path, index=False, float_format=fmt)
+    return path
+
+
+# ------------------------------------------------------------------ multilateration [3.13, 4.6]
+@settings(max_examples=30, deadline=None)
+@given(seeds)
+def test_noise_free_lengths_give_the_point_exactly(seed):
+    rng = np.random.default_rng(seed)
+    p, t, L, _ = one_point(rng, n=int(rng.integers(4, 15)))
+    np.testing.assert_allclose(db.multilaterate_linear(t, L), p, atol=1e-9)
+    fit = db.multilaterate(t, L)
+    np.testing.assert_allclose(fit.point, p, atol=1e-12)
+    assert not fit.gross.any() and fit.rms < 1e-12
+
+
+def test_estimate_and_covariance_agree_with_the_noise():
+    """Over 100 noisy sets, (p̂ − p) is distributed as N(0, σ²(JᵀJ)⁻¹) at the truth: the mean
+    χ²(3) statistic is 3 ± 0.25 (1σ for 100 samples), and the reported covariance σ̂²(JᵀJ)⁻¹
+    is unbiased: σ̂²/σ² with 11 degrees of freedom averages 1 ± 0.043 (1σ for 100 samples)."""
+    rng = np.random.default_rng(7)
+    chi2, var_ratio, err = [], [], []
+    for _ in range(100):
+        p, t, _, L = one_point(rng)
+        fit = db.multilaterate(t, L)
+        J = db.unit(p - t)
+        cov_true = SIGMA ** 2 * np.linalg.inv(J.T @ J)
+        e = fit.point - p
+        chi2.append(e @ np.linalg.solve(cov_true, e))
+        var_ratio.append(np.trace(fit.covariance) / np.trace(cov_true))
+        err.append(np.linalg.norm(e))
+        assert not fit.gross.any()
+    assert 2.25 < np.mean(chi2) < 3.75
+    assert max(chi2) < 25          # P(χ²₃ > 25) ≈ 1.6e-5 per set
+    assert 0.87 < np.mean(var_ratio) < 1.13
+    # with 14 points spread over ~0.6 m the point error is a fraction of the length noise
+    assert np.sqrt(np.mean(np.square(err))) < 1.5 * SIGMA
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_two_gross_errors_are_flagged_and_do_not_move_the_point(seed):
+    rng = np.random.default_rng(100 + seed)
+    p, t, _, L = one_point(rng)
+    clean = db.multilaterate(t, L)
+    bad = L.copy()
+    bad[[3, 9]] += [5.0 * MM, -3.0 * MM]
+    fit = db.multilaterate(t, bad)
+    assert list(np.flatnonzero(fit.gross)) == [3, 9]
+    assert fit.n_used == 12
+    # the final estimate is the plain least-squares fit of the other 12 teach points …
+    keep = np.setdiff1d(np.arange(14), [3, 9])
+    np.testing.assert_allclose(fit.point, db.multilaterate(t[keep], L[keep]).point, atol=1e-10)
+    # … so it moves from the clean estimate only by what dropping two good rows does (3σ of
+    # that change), less than the estimate's own 1σ noise; a non-robust fit moves > 5× more
+    J = db.unit(p - t)
+    var14 = np.trace(SIGMA ** 2 * np.linalg.inv(J.T @ J))
+    var12 = np.trace(SIGMA ** 2 * np.linalg.inv(J[keep].T @ J[keep]))
+    shift = np.linalg.norm(fit.point - clean.point)
+    assert shift < 3 * np.sqrt(var12 - var14) and shift < np.sqrt(var14)
+    plain = db._least_squares(clean.point, t, bad).x
+    assert np.linalg.norm(plain - clean.point) > 5 * np.sqrt(var14)
+    np.testing.assert_allclose(fit.residuals[[3, 9]] / MM, [-5, 3], atol=0.5)
+
+
+def test_clean_data_has_no_false_gross_errors():
+    rng = np.random.default_rng(3)
+    flagged = sum(db.multilaterate(t, L).gross.sum() for _, t, _, L in
+                  (one_point(rng, sigma=0.15 * MM) for _ in range(40)))
+    assert flagged == 0
+
+
+def test_coplanar_teach_points_are_rejected():
+    rng = np.random.default_rng(1)
+    p, t, _, _ = one_point(rng)
+    t[:, 2] = 0.3                                # all taught at the same height
+    L = np.linalg.norm(t - p, axis=1)
+    with pytest.raises(db.DegenerateGeometry, match="coplanar") as exc:
+        db.multilaterate(t, L)
+    assert "mirror" in str(exc.value)
+
+
+def test_too_few_teach_points_are_rejected():
+    rng = np.random.default_rng(2)
+    p, t, L, _ = one_point(rng, n=3)
+    with pytest.raises(db.DegenerateGeometry, match="at least 4"):
+        db.multilaterate(t, L)
+
+
+def test_nearly_coplanar_teach_points_are_mirror_ambiguous():
+    rng = np.random.default_rng(4)
+    p, t, _, _ = one_point(rng)
+    t[:, 2] = 0.3 + rng.normal(size=len(t)) * 0.05 * MM  # 0.05 mm out of plane
+    L = np.linalg.norm(t - p, axis=1) + rng.normal(size=len(t)) * 0.05 * MM
+    with pytest.raises(db.DegenerateGeometry, match="mirror ambiguity"):
+        db.multilaterate(t, L, db.FitSettings(coplanar_tol=1e-6))
+
+
+# ------------------------------------------------------------------ frames [3.12, 3.14, 3.15]
+def test_frame_of_nominal_points_is_G():
+    np.testing.assert_allclose(db.frame_from_points(*NOMINAL), np.eye(4), atol=1e-15)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seeds, st.sampled_from([(0.45, 0.15, 0.3), (0.15, 0.45, 0.3), (0.4, 0.1, -0.25)]))
+def test_G_in_base_recovers_any_rigid_pose(seed, geometry):
+    rng = np.random.default_rng(seed)
+    T_B_G = make_transform(random_rotation(rng), rng.normal(size=3))
+    nominal = db.nominal_points(*geometry)
+    T = db.frame_G_in_base(transform_points(T_B_G, nominal), nominal)
+    np.testing.assert_allclose(T, T_B_G, atol=1e-12)
+
+
+def test_origin_is_the_foot_of_the_perpendicular_from_p3():
+    p1, p2, p3 = np.array([0, 0, 2.0]), np.array([0, 0, 1.0]), np.array([1.0, 0, 0.4])
+    T = db.frame_from_points(p1, p2, p3)
+    np.testing.assert_allclose(T[:3, 3], [0, 0, 0.4])
+    np.testing.assert_allclose(T[:3, :3], np.eye(3), atol=1e-15)
+
+
+def test_robot_to_robot_transform_maps_B1_to_B2():
+    rng = np.random.default_rng(5)
+    (bases, T_B2_B1) = truth_bases(rng)
+    T = db.relative_transform(bases["B2"], bases["B1"])     # H_{B2}^{B1} [3.12]
+    np.testing.assert_allclose(T, T_B2_B1, atol=1e-12)
+    p_B1 = np.array([0.3, 0.2, 0.1])                         # a point given in B1 …
+    np.testing.assert_allclose(transform_points(T, p_B1),     # … expressed in B2
+                               transform_points(bases["B2"], transform_points(
+                                   np.linalg.inv(bases["B1"]), p_B1)), atol=1e-12)
+
+
+# ------------------------------------------------------------------ repeatability [4.7–4.12]
+@settings(max_examples=50, deadline=None)
+@given(st.floats(-np.pi, np.pi), st.floats(-1.5, 1.5), st.floats(-np.pi, np.pi))
+def test_zyx_euler_round_trip(a, b, c):
+    R = db.rotation_zyx([a, b, c])
+    np.testing.assert_allclose(R, rodrigues([0, 0, 1], a) @ rodrigues([0, 1, 0], b)
+                               @ rodrigues([1, 0, 0], c), atol=1e-12)
+    np.testing.assert_allclose(db.wrap_angle(db.euler_zyx(R) - [a, b, c]), 0, atol=1e-9)
+
+
+def test_wrap_angle_range():
+    np.testing.assert_allclose(db.wrap_angle([np.pi, -np.pi, 3 * np.pi, 0.5 - 2 * np.pi]),
+                               [np.pi, np.pi, np.pi, 0.5])
+
+
+def test_repeatability_of_known_offsets():
+    T1 = make_transform(db.rotation_zyx([np.pi - 0.001, 0.01, 0.0]), [1.0, 2.0, 3.0])
+    T2 = make_transform(db.rotation_zyx([-np.pi + 0.002, 0.01, -0.004]), [1.0, 2.003, 3.004])
+    dp, da = db.repeatability(T1, T2)
+    assert dp == pytest.approx(0.005, abs=1e-12)
+    assert da == pytest.approx(0.005, abs=1e-9)      # ‖(0.003, 0, 0.004)‖ across ±π
+
+
+# ------------------------------------------------------------------ tool frame [3.9, 3.10]
+def test_tool_frame_recovers_truth_and_reports_the_noise():
+    rng = np.random.default_rng(6)
+    T_E_T = make_transform(random_rotation(rng, 0.01), [0.001, -0.002, 0.15])
+    T_B_E = make_transform(np.stack([random_rotation(rng) for _ in range(8)]),
+                           rng.uniform(-1, 1, (8, 3)))
+    exact = db.tool_frame(T_B_E @ T_E_T, T_B_E)
+    np.testing.assert_allclose(exact.T_E_T, T_E_T, atol=1e-12)
+    assert exact.position_rms < 1e-12 and exact.angle_rms < 1e-6
+    noisy = T_B_E @ T_E_T
+    noisy[:, :3, 3] += rng.normal(size=(8, 3)) * 0.05 * MM
+    tf = db.tool_frame(noisy, T_B_E)
+    assert np.linalg.norm(tf.T_E_T[:3, 3] - T_E_T[:3, 3]) < 3 * 0.05 * MM
+    assert 0.5 * 0.05 * MM < tf.position_rms < 2.5 * 0.05 * MM
+
+
+def test_average_rotation_projects_onto_SO3():
+    rng = np.random.default_rng(8)
+    R0 = random_rotation(rng)
+    Rs = np.stack([R0 @ random_rotation(rng, 1e-3) for _ in range(50)])
+    R = db.average_rotation(Rs)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    assert np.degrees(np.arccos((np.trace(R0.T @ R) - 1) / 2)) < 0.01
+    half_turns = np.stack([np.diag(d) for d in ([1, -1, -1], [-1, 1, -1], [-1, -1, 1])])
+    assert np.linalg.det(db.average_rotation(half_turns)) == pytest.approx(1.0)  # sum: −I
+
+
+# ------------------------------------------------------------------ whole calibration
+def test_synthetic_dual_robot_truth_is_recovered_within_the_noise():
+    rng = np.random.default_rng(11)
+    bases, T_B2_B1 = truth_bases(rng)
+    tab = db.synthetic_table(bases, NOMINAL, rng, length_noise=SIGMA)
+    res = db.calibrate(tab, ["B1", "B2"], NOMINAL)
+    worst = 0.0                                               # largest point 1σ (m)
+    for robot, T in bases.items():
+        for k, point in enumerate(db.POINTS):
+            f = res.point(robot, point)
+            p = transform_points(T, NOMINAL[k])
+            J = db.unit(p - tab[["x", "y", "z"]].to_numpy()[f.rows])
+            cov = SIGMA ** 2 * np.linalg.inv(J.T @ J)          # at the truth, known σ
+            e = f.fit.point - p
+            assert e @ np.linalg.solve(cov, e) < 16           # χ²(3) < 16: p ≈ 1e-3
+            assert 0.5 < np.sqrt(np.trace(f.fit.covariance) / np.trace(cov)) < 2
+            worst = max(worst, np.sqrt(np.linalg.eigvalsh(cov)[-1]))
+        # {G} from three points ≥ 0.3 m apart, each within 4σ: origin within ~2 × 4σ, axes
+        # within 2 × 4σ / 0.3 m
+        dp, da = db.repeatability(res.frame(robot, "G"), T)
+        assert dp < 8 * worst and da < 8 * worst / 0.3
+    dp, da = db.repeatability(res.frame("B2", "B1"), T_B2_B1)
+    assert da < np.sqrt(2) * 8 * worst / 0.3                  # two independent {G} estimates
+    assert dp < 1.7 * da + np.sqrt(2) * 8 * worst            # base origins ~1.6 m from {G}
+    np.testing.assert_allclose(res.frame("B1", "B2"), np.linalg.inv(res.frame("B2", "B1")),
+                               atol=1e-12)
+    assert set(res.groups) == {"all", "A", "B"}
+    assert len(res.repeatability) == 4 + 6
+
+
+def test_noise_free_table_in_mm_is_exact(tmp_path):
+    """Millimetres in the table, metres inside, millimetres out: no scale slips."""
+    rng = np.random.default_rng(12)
+    bases, _ = truth_bases(rng)
+    tab = db.synthetic_table(bases, NOMINAL, rng, length_noise=0.0)
+    cfg = write_config(tmp_path / "dualbase.yaml")
+    out = db.run(cfg, write_table(tmp_path / "m.csv", tab), tmp_path / "out", tmp_path / "rep")
+    pts = pd.read_parquet(tmp_path / "out" / "points.parquet")
+    for row in pts.itertuples():
+        k = db.POINTS.index(row.point)
+        truth_mm = transform_points(bases[row.robot], NOMINAL[k]) / MM
+        np.testing.assert_allclose([row.x_mm, row.y_mm, row.z_mm], truth_mm, atol=1e-9, rtol=0)
+    frames = pd.read_parquet(tmp_path / "out" / "frames.parquet").set_index(["name", "group"])
+    m = frames.loc[("T_B1_G", "all"), list(db.MATRIX_COLUMNS)].to_numpy(float).reshape(4, 4)
+    np.testing.assert_allclose(m[:3, 3], bases["B1"][:3, 3] / MM, atol=1e-9, rtol=0)
+    np.testing.assert_allclose(m[:3, :3], bases["B1"][:3, :3], atol=1e-12)
+    assert out.result.point("B2", "p3").fit.rms < 1e-12
+
+
+# ------------------------------------------------------------------ shipped example, CLI
+def load_example_script():
+    spec = importlib.util.spec_from_file_location("make_example", EXAMPLE / "make_example.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_shipped_example_is_what_the_script_writes():
+    mod = load_example_script()
+    fresh = mod.make_measurements(np.random.default_rng(mod.SEED))
+    shipped = pd.read_csv(EXAMPLE / "measurements.csv", dtype={"teach": str})
+    pd.testing.assert_frame_equal(shipped, fresh, check_dtype=False)
+
+
+def test_cli_end_to_end_on_the_shipped_example(tmp_path):
+    from rerun.chunk import RrdReader
+
+    out, rep = tmp_path / "out", tmp_path / "rep"
+    result = CliRunner().invoke(db.command, [
+        "--config", str(EXAMPLE / "dualbase.yaml"), "--out", str(out), "--reports", str(rep),
+        "--tool-table", str(EXAMPLE / "tool_poses.csv")])
+    assert result.exit_code == 0, result.output + repr(result.exception)
+    assert "T_kuka_abb" in result.output
+    for name in ("points", "teach_residuals", "frames"):
+        assert (out / f"{name}.parquet").stat().st_size > 0
+    for name in ("report.md", "residuals.png", "dualbase.rrd"):
+        assert (rep / name).stat().st_size > 0
+    assert not list(out.glob(".*.tmp")) and not list(rep.glob(".*.tmp"))
+
+    pts = pd.read_parquet(out / "points.parquet")
+    assert list(pts.columns) == ["robot", "point", "group", "x_mm", "y_mm", "z_mm", "rms_mm",
+                                 "n_used"]
+    assert len(pts) == 2 * 3 * 3
+    res = pd.read_parquet(out / "teach_residuals.parquet")
+    assert list(res.columns) == ["robot", "point", "group", "teach", "residual_mm",
+                                 "gross_error"]
+    flagged = res[res["gross_error"]]
+    assert set(zip(flagged.robot, flagged.point, flagged.teach, flagged.group)) == {
+        ("kuka", "p2", 5, "all"), ("kuka", "p2", 5, "A")}
+    assert flagged["residual_mm"].between(-6.4 - 0.5, -6.4 + 0.5).all()
+
+    truth = load_example_script().ground_truth()
+    frames = pd.read_parquet(out / "frames.parquet")
+    assert set(frames.name) >= {"T_abb_G", "T_kuka_G", "T_kuka_abb", "T_abb_kuka", "T_E_T"}
+    row = frames[(frames.name == "T_kuka_abb") & (frames.group == "all")]
+    T = row[list(db.MATRIX_COLUMNS)].to_numpy(float).reshape(4, 4).copy()
+    T[:3, 3] *= MM
+    dp, da = db.repeatability(T, truth["T_kuka_abb"])
+    assert dp < 2.0 * MM and np.degrees(da) < 0.05
+    tool = frames[(frames.name == "T_E_T") & (frames.parent == "abb/E")]
+    t = tool[["m03", "m13", "m23"]].to_numpy(float)[0]
+    np.testing.assert_allclose(t, truth["T_E_T/abb"][:3, 3] / MM, atol=0.1)
+
+    report = (rep / "report.md").read_text()
+    for heading in ("## Calibration points", "## Gross errors", "## Frames", "## Repeatability",
+                    "## Tool-centre frame", "residuals.png"):
+        assert heading in report
+
+    reader = RrdReader(rep / "dualbase.rrd")
+    chunks = list(reader.stream())
+    paths = {c.entity_path for c in chunks}
+    assert {"/world/abb/teach/p1", "/world/kuka/spheres/p3", "/world/abb/calibration_points",
+            "/world/kuka/G"} <= paths
+    spheres = next(c for c in chunks if c.entity_path == "/world/abb/spheres/p1")
+    assert "Ellipsoids3D:half_sizes" in spheres.to_record_batch().schema.names
+
+
+def test_yaml_typo_names_the_key(tmp_path, capsys):
+    from pipeline.cli import main
+
+    cfg = write_config(tmp_path / "dualbase.yaml", "robots:\n  - nmae: B1\n"
+                       "geometry: {z1_mm: 450, z2_mm: 150, x3_mm: 300}\n")
+    with pytest.raises(InputError) as exc:
+        db.load_config(cfg)
+    msg = str(exc.value)
+    assert "dualbase.yaml" in msg and "key 'robots.0.nmae'" in msg
+    assert "extra inputs are not permitted" in msg and "did you mean 'name'" in msg
+    with pytest.raises(SystemExit) as stop:
+        main(["dualbase", "--config", str(cfg), "--table", str(EXAMPLE / "measurements.csv"),
+              "--out", str(tmp_path / "out"), "--reports", str(tmp_path / "rep")])
+    assert stop.value.code == 2
+    assert "robots.0.nmae" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("text, key", [
+    ("robots: [{name: a}]\ngeometry: {z1_mm: 1, z2_mm: 1, x3_mm: 3}\n", "geometry"),
+    ("robots: [{name: a}]\ngeometry: {z1_mm: 4, z2_mm: 1, x3_mm: 3}\nfit: {nosie_mm: 1}\n",
+     "fit.nosie_mm"),
+    ("robots: [{name: a}, {name: a}]\ngeometry: {z1_mm: 4, z2_mm: 1, x3_mm: 3}\n", "robots"),
+    ("robots: [{name: a}]\ngeometry: {z1_mm: 4, z2_mm: 1, x3_mm: 3}\ngroups: [A]\n", "groups"),
+])
+def test_config_errors(tmp_path, text, key):
+    with pytest.raises(InputError) as exc:
+        db.load_config(write_config(tmp_path / "c.yaml", text))
+    assert f"key '{key}'" in str(exc.value)
+
+
+def table_error(tmp_path, edit) -> str:
+    csv = (EXAMPLE / "measurements.csv").read_text().splitlines()
+    (tmp_path / "m.csv").write_text("\n".join(edit(csv)) + "\n")
+    with pytest.raises(InputError) as exc:
+        db.run(EXAMPLE / "dualbase.yaml", tmp_path / "m.csv", tmp_path / "out", tmp_path / "rep")
+    assert not (tmp_path / "out").exists()
+    return str(exc.value)
+
+
+def test_table_errors_name_file_row_and_column(tmp_path):
+    msg = table_error(tmp_path, lambda c: [c[0].replace("length_mm", "len")] + c[1:])
+    assert "m.csv" in msg and "column 'length_mm'" in msg
+    msg = table_error(tmp_path, lambda c: c[:5] + [c[5].replace(",A,", ",A,abc")] + c[6:])
+    assert "row 6" in msg and "column 'length_mm'" in msg and "'abc" in msg
+    msg = table_error(tmp_path, lambda c: c[:3] + [c[3].replace("abb", "fanuc")] + c[4:])
+    assert "row 4" in msg and "column 'robot'" in msg and "fanuc" in msg
+    msg = table_error(tmp_path, lambda c: c[:3] + [c[2]] + c[4:])
+    assert "row 4" in msg and "appears twice" in msg
+
+
+def test_coplanar_table_is_an_input_error(tmp_path):
+    rng = np.random.default_rng(13)
+    bases, _ = truth_bases(rng)
+    tab = db.synthetic_table(bases, NOMINAL, rng, length_noise=SIGMA)
+    sel = (tab.robot == "B2") & (tab.point == "p3")
+    tab.loc[sel, "z"] = 0.5
+    p3 = transform_points(bases["B2"], NOMINAL[2])
+    tab.loc[sel, "length"] = np.linalg.norm(tab.loc[sel, ["x", "y", "z"]].to_numpy() - p3, axis=1)
+    with pytest.raises(InputError) as exc:
+        db.run(write_config(tmp_path / "c.yaml"), write_table(tmp_path / "m.csv", tab),
+               tmp_path / "out", tmp_path / "rep")
+    msg = str(exc.value)
+    assert "m.csv" in msg and "coplanar" in msg and "robot 'B2', point p3, group 'all'" in msg
