@@ -65,8 +65,13 @@ def cli():
 
 def main(argv=None):
     """Console-script entry point; maps our input errors to exit code 2."""
+    from threadpoolctl import threadpool_limits
+
     from pipeline.errors import InputError
 
+    # One BLAS thread per process: our matrices are small and parallelism comes from dask;
+    # multi-threaded OpenBLAS on small problems is up to 100× slower on 2 cores.
+    threadpool_limits(1)
     try:
         cli.main(args=argv, standalone_mode=False)
     except InputError as exc:

@@ -3,6 +3,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from threadpoolctl import threadpool_limits
+
+threadpool_limits(1)  # as the CLI does: small matrices, one BLAS thread
 
 TESTS = Path(__file__).resolve().parent
 sys.path.insert(0, str(TESTS))

@@ -41,13 +41,19 @@ def as_joint_array(model: RobotModel, q) -> np.ndarray:
 
 def _step(model: RobotModel, i: int, qi: np.ndarray, x, y, z, o):
     """Apply joint i's transform to the frame (x, y, z, o); returns the next frame."""
-    th = model.theta[i] + (0.0 if model.joint_types[i] == "prismatic" else qi)
-    dd = model.d[i] + (qi if model.joint_types[i] == "prismatic" else 0.0)
-    ca, sa = np.cos(model.alpha[i]), np.sin(model.alpha[i])
+    return _dh_step(model.convention, model.joint_types[i] == "prismatic", model.a[i],
+                    model.alpha[i], model.d[i], model.theta[i], qi, x, y, z, o)
+
+
+def _dh_step(convention: str, prismatic: bool, a, alpha, d, theta, qi, x, y, z, o):
+    """One joint transform on ``(3, M)`` frame columns; parameters are scalars or ``(M,)``
+    arrays (one model per sample, used to evaluate a whole particle swarm at once)."""
+    th = theta + (0.0 if prismatic else qi)
+    dd = d + (qi if prismatic else 0.0)
+    ca, sa = np.cos(alpha), np.sin(alpha)
     ct = np.cos(th)
     st = np.sin(th)
-    a = model.a[i]
-    if model.convention == "standard_dh":
+    if convention == "standard_dh":
         # Rz(th) Tz(d) Tx(a) Rx(alpha)
         x1 = ct * x + st * y
         y1 = ct * y - st * x
@@ -60,6 +66,31 @@ def _step(model: RobotModel, i: int, qi: np.ndarray, x, y, z, o):
     x2 = ct * x + st * y1
     y2 = ct * y1 - st * x
     return x2, y2, z1, o1 + dd * z1
+
+
+def tool_points_swarm(model: RobotModel, q, X: np.ndarray) -> np.ndarray:
+    """Tool points of many parameter vectors at once: ``X`` ``(S, P)`` full parameter vectors
+    (:meth:`RobotModel.parameter_vector` order) → ``(S, N, k, 3)``. Vectorised over the swarm
+    and the samples together (used by the PSO baseline)."""
+    from scipy.spatial.transform import Rotation
+
+    q = as_joint_array(model, q)
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    S, (N, n), k = len(X), q.shape, model.n_tool_points
+    M = S * N
+    dh = X[:, : 4 * n].reshape(S, n, 4)
+    tool = X[:, 4 * n: 4 * n + 3 * k].reshape(S, k, 3)
+    R = Rotation.from_rotvec(X[:, -3:]).as_matrix()  # (S, 3, 3)
+    rep = lambda v: np.repeat(v, N, axis=-1)  # (..., S) -> (..., S*N), sample index fastest
+    f = tuple(rep(R[:, :, c].T) for c in range(3)) + (rep(X[:, -6:-3].T),)
+    qq = np.tile(q, (S, 1))
+    for i in range(n):
+        f = _dh_step(model.convention, model.joint_types[i] == "prismatic", rep(dh[:, i, 0]),
+                     rep(dh[:, i, 1]), rep(dh[:, i, 2]), rep(dh[:, i, 3]), qq[:, i], *f)
+    x, y, z, o = (c.reshape(3, S, N) for c in f)
+    p = (o[:, :, :, None] + tool[:, None, :, 0] * x[..., None] + tool[:, None, :, 1] * y[..., None]
+         + tool[:, None, :, 2] * z[..., None])  # (3, S, N, k)
+    return np.moveaxis(p, 0, -1)
 
 
 def _base(model: RobotModel, N: int):

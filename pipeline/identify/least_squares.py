@@ -1,0 +1,311 @@
+"""Optimisation identification [4.5] (METHOD.md §5): least squares with the analytic
+identification Jacobian, for motion-capture data and for closed chains (spherical joints).
+
+- **mocap**: measured tool points ``P_M,k`` (one or several per sample, NaN = missing) in the
+  model's world frame (the robot base when ``T_world_base`` is fixed; the mocap frame when the
+  six base parameters are identified too).
+- **closed chain**: the tool (ball) point stays at a socket centre ``c_s``; every socket centre is
+  a nuisance unknown estimated jointly; known distances between sockets enter as extra residuals
+  ``(‖c_a − c_b‖ − D)/σ_D``. Without any distance the scale is unobservable and one length is
+  pinned (reported); the base pose is always unobservable (absorbed by the sockets).
+
+The objective is the sum of **squares** (METHOD.md §5 note), optionally a robust loss. Residual
+rows are weighted by ``1/σ`` so points and distances mix correctly; parameter standard
+deviations come from ``s² (JᵀJ)⁻¹`` at the solution.
+"""
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from pipeline.identify.identifiability import Identifiability, analyse
+from pipeline.kinematics import identification_jacobian, tool_points
+from pipeline.kinematics.model import RobotModel
+
+LENGTH_PARAMS = ("a", "d")
+# a step beyond these from the start is not a calibration but a diverged fit
+MAX_LENGTH_STEP = 0.02       # m
+MAX_ANGLE_STEP = np.radians(5.0)
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """Data for one identification. Give ``points`` (mocap) or ``socket`` (closed chain)."""
+
+    q: np.ndarray                                   # (N, n) joint angles
+    points: np.ndarray | None = None                # (N, k, 3) measured tool points, NaN = missing
+    socket: np.ndarray | None = None                # (N,) socket index of each sample
+    socket_names: tuple[str, ...] = ()
+    distances: tuple[tuple[int, int, float], ...] = ()   # (socket a, socket b, metres)
+
+    @property
+    def kind(self) -> str:
+        return "mocap" if self.points is not None else "closed_chain"
+
+    def subset(self, idx: np.ndarray) -> "Measurements":
+        return Measurements(self.q[idx], None if self.points is None else self.points[idx],
+                            None if self.socket is None else self.socket[idx],
+                            self.socket_names, self.distances)
+
+
+@dataclass
+class Identification:
+    """Result of an identification: the model, the nuisance estimates and every diagnostic."""
+
+    method: str
+    model: RobotModel
+    start: RobotModel
+    free: list[str]
+    std: dict[str, float | None]
+    correlation: np.ndarray
+    identifiability: Identifiability
+    residuals: np.ndarray                 # (N, k) point residual norms, m
+    sockets: np.ndarray | None = None     # (S, 3)
+    socket_names: tuple[str, ...] = ()
+    socket_std: np.ndarray | None = None  # (S, 3)
+    rms_start: float = float("nan")
+    rms: float = float("nan")
+    n_samples: int = 0
+    nfev: int = 0
+    seconds: float = 0.0
+    success: bool = True
+    message: str = ""
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def trusted(self) -> bool:
+        return self.success and not any(w.startswith("untrusted") for w in self.warnings)
+
+
+# ----------------------------------------------------------------------------------- helpers
+def nominal_socket_centres(model: RobotModel, meas: Measurements) -> np.ndarray:
+    """Mean of the model's ball positions per socket — the thesis's fixed socket point and a
+    sound initial guess for the jointly estimated centres."""
+    p = tool_points(model, meas.q)
+    p = p if p.ndim == 2 else p[:, 0]
+    S = int(meas.socket.max()) + 1
+    return np.array([p[meas.socket == s].mean(axis=0) for s in range(S)])
+
+
+def _length_like(name: str) -> bool:
+    return (name.rstrip("0123456789") in LENGTH_PARAMS or name.startswith("tool")
+            or name in ("base_tx", "base_ty", "base_tz"))
+
+
+def _scale_pin(model: RobotModel, candidates: list[str]) -> str | None:
+    """The largest nominal DH length among the candidates (pinning it fixes the scale)."""
+    x = dict(zip(model.parameter_names(), model.parameter_vector()))
+    lengths = [nm for nm in candidates if nm.rstrip("0123456789") in LENGTH_PARAMS]
+    return max(lengths, key=lambda nm: abs(x[nm])) if lengths else None
+
+
+class _Problem:
+    """Residuals and Jacobian of one identification, over the free subset of
+    (model parameters ‖ socket centres)."""
+
+    def __init__(self, start: RobotModel, meas: Measurements, point_sigma: float, distance_sigma: float):
+        self.start, self.meas = start, meas
+        self.names = start.parameter_names()
+        self.P = len(self.names)
+        self.x_model0 = start.parameter_vector()
+        self.ws, self.wd = 1.0 / point_sigma, 1.0 / distance_sigma
+        if meas.kind == "mocap":
+            self.mask = np.isfinite(meas.points).all(axis=-1)           # (N, k)
+            self.S = 0
+        else:
+            if start.n_tool_points != 1:
+                raise ValueError("closed chain: the model must have exactly one tool (ball) point")
+            self.S = int(meas.socket.max()) + 1
+        self.free_model = np.ones(self.P, bool)
+        self._cache = (None, None, None)
+
+    # full vector: model params (P) then sockets (3S)
+    def split(self, full):
+        return full[: self.P], full[self.P:].reshape(self.S, 3)
+
+    def evaluate(self, full):
+        """Weighted residual vector and full Jacobian (all model params + sockets)."""
+        key = full.tobytes()
+        if self._cache[0] == key:
+            return self._cache[1], self._cache[2]
+        xm, c = self.split(full)
+        model = self.start.with_parameter_vector(xm)
+        p, J = identification_jacobian(model, self.meas.q)       # (N,k,3), (N,k,3,P)
+        if self.meas.kind == "mocap":
+            r = (p - self.meas.points)[self.mask].reshape(-1) * self.ws
+            Jf = J[self.mask].reshape(-1, self.P) * self.ws
+        else:
+            s = self.meas.socket
+            N = len(s)
+            r_pts = (p[:, 0] - c[s]).reshape(-1) * self.ws
+            Jm = J[:, 0].reshape(-1, self.P) * self.ws
+            Jc = np.zeros((N, 3, 3 * self.S))
+            for ax in range(3):
+                Jc[np.arange(N), ax, 3 * s + ax] = -self.ws
+            rows_r, rows_J = [r_pts], [np.hstack([Jm, Jc.reshape(N * 3, -1)])]
+            for a, b, D in self.meas.distances:
+                v = c[a] - c[b]
+                L = np.linalg.norm(v)
+                u = v / L
+                row = np.zeros(self.P + 3 * self.S)
+                row[self.P + 3 * a: self.P + 3 * a + 3] = u * self.wd
+                row[self.P + 3 * b: self.P + 3 * b + 3] = -u * self.wd
+                rows_r.append(np.array([(L - D) * self.wd]))
+                rows_J.append(row[None])
+            r, Jf = np.concatenate(rows_r), np.vstack(rows_J)
+        self._cache = (key, r, Jf)
+        return r, Jf
+
+    def point_residuals(self, full) -> np.ndarray:
+        xm, c = self.split(full)
+        p = tool_points(self.start.with_parameter_vector(xm), self.meas.q)
+        p = p.reshape(len(self.meas.q), -1, 3)
+        if self.meas.kind == "mocap":
+            return np.linalg.norm(p - self.meas.points, axis=-1)
+        return np.linalg.norm(p[:, :1] - c[self.meas.socket][:, None], axis=-1)
+
+
+# ----------------------------------------------------------------------------------- API
+def prepare(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bool = False,
+            rtol: float = 1e-6, point_sigma: float = 1e-4, distance_sigma: float = 1e-5,
+            socket_init: np.ndarray | None = None):
+    """The problem, its starting vector (model ‖ sockets) and the identifiability analysis at
+    the start: which parameters are estimated and which are fixed, and why (METHOD.md §5)."""
+    names = start.parameter_names()
+    prob = _Problem(start, meas, point_sigma, distance_sigma)
+    S = prob.S
+    sockets0 = (socket_init if socket_init is not None else nominal_socket_centres(start, meas)) if S else np.zeros((0, 3))
+    full0 = np.concatenate([prob.x_model0, np.asarray(sockets0, float).ravel()])
+    unknown = [nm for nm in fix if nm not in names]
+    if unknown:
+        raise ValueError(f"unknown parameters to fix: {unknown}")
+    forced: dict[str, str] = {nm: "fixed by the configuration" for nm in fix}
+    base = [nm for nm in names if nm.startswith("base_")]
+    if meas.kind == "closed_chain":
+        for nm in base:
+            forced.setdefault(nm, "base pose is not observable in a closed chain (absorbed by the socket centres)")
+        if not meas.distances:
+            pin = _scale_pin(start, [nm for nm in names if nm not in forced])
+            if pin:
+                forced[pin] = ("pins the scale: a closed chain without a known distance has no scale "
+                               "(shrinking every length and the sockets together lowers the cost)")
+    elif not identify_base:
+        for nm in base:
+            forced.setdefault(nm, "base frame given by the measurement (frame: base)")
+    _, J0 = prob.evaluate(full0)
+    ident = analyse(J0[:, : prob.P], names, nuisance=J0[:, prob.P:] if S else None,
+                    rtol=rtol, forced_fixed=forced)
+    return prob, full0, ident
+
+
+def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bool = False,
+             loss: str = "linear", f_scale: float | None = None, point_sigma: float = 1e-4,
+             distance_sigma: float = 1e-5, max_nfev: int = 200, method: str | None = None,
+             rtol: float = 1e-6, socket_init: np.ndarray | None = None) -> Identification:
+    """Least-squares identification of the identifiable parameters [4.5].
+
+    ``start``: the starting (nominal) model, also the values of fixed parameters. ``fix``:
+    parameter names held at their start value. ``identify_base``: estimate ``T_world_base``
+    (mocap data in a world frame). ``loss``: ``linear`` (Levenberg–Marquardt) or a robust loss
+    of :func:`scipy.optimize.least_squares` (``soft_l1``, ``huber``, ``cauchy``; trust region)
+    with ``f_scale`` in metres. ``point_sigma`` / ``distance_sigma``: the 1σ of a point and of a
+    known distance (they weight the two kinds of residual).
+    """
+    t0 = time.perf_counter()
+    names = start.parameter_names()
+    prob, full0, ident = prepare(start, meas, fix=fix, identify_base=identify_base, rtol=rtol,
+                                 point_sigma=point_sigma, distance_sigma=distance_sigma,
+                                 socket_init=socket_init)
+    S = prob.S
+    r0, _ = prob.evaluate(full0)
+    free_idx = np.array([names.index(nm) for nm in ident.kept] + list(range(prob.P, prob.P + 3 * S)), int)
+
+    def full_of(x):
+        f = full0.copy()
+        f[free_idx] = x
+        return f
+
+    def fun(x):
+        return prob.evaluate(full_of(x))[0]
+
+    def jac(x):
+        return prob.evaluate(full_of(x))[1][:, free_idx]
+
+    meth = method or ("lm" if loss == "linear" else "trf")
+    n_rows = len(r0)
+    if meth == "lm" and n_rows < len(free_idx):
+        meth = "trf"
+    kwargs = {} if loss == "linear" else {"loss": loss, "f_scale": (f_scale or 3 * point_sigma) / point_sigma}
+    sol = least_squares(fun, full0[free_idx], jac=jac, method=meth, x_scale="jac", max_nfev=max_nfev,
+                        xtol=1e-12, ftol=1e-12, gtol=1e-12, **kwargs)
+    full = full_of(sol.x)
+    r, J = prob.evaluate(full)
+    Jfree = J[:, free_idx]
+    dof = max(n_rows - len(free_idx), 1)
+    s2 = float(r @ r) / dof
+    try:
+        cov = s2 * np.linalg.inv(Jfree.T @ Jfree)
+    except np.linalg.LinAlgError:
+        cov = np.full((len(free_idx), len(free_idx)), np.nan)
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    corr = cov / np.outer(sd, sd) if np.all(sd > 0) else np.full_like(cov, np.nan)
+
+    xm, c = prob.split(full)
+    model = start.with_parameter_vector(xm)
+    std: dict[str, float | None] = {nm: None for nm in names}
+    for j, nm in enumerate(ident.kept):
+        std[nm] = float(sd[j])
+    res = prob.point_residuals(full)
+    res0 = prob.point_residuals(full0)
+    out = Identification(
+        method="least_squares" if loss == "linear" else f"least_squares[{loss}]",
+        model=model, start=start, free=list(ident.kept), std=std, correlation=corr[: ident.rank, : ident.rank],
+        identifiability=ident, residuals=res, sockets=c.copy() if S else None,
+        socket_names=meas.socket_names, socket_std=sd[ident.rank:].reshape(S, 3) if S else None,
+        rms_start=float(np.sqrt(np.nanmean(res0 ** 2))), rms=float(np.sqrt(np.nanmean(res ** 2))),
+        n_samples=len(meas.q), nfev=int(sol.nfev), seconds=time.perf_counter() - t0,
+        success=bool(sol.status > 0), message=str(sol.message))
+    out.warnings.extend(check_plausible(start, model, ident, out))
+    return out
+
+
+def check_plausible(start: RobotModel, model: RobotModel, ident: Identifiability, res: Identification) -> list[str]:
+    """Warnings that make a result untrusted (diverged or implausible) or merely doubtful."""
+    msgs = []
+    if not res.success:
+        msgs.append(f"untrusted: the optimiser did not converge ({res.message})")
+    d = dict(zip(start.parameter_names(), model.parameter_vector() - start.parameter_vector()))
+    big = [f"{nm} moved {v * 1e3:+.1f} mm" for nm, v in d.items() if _length_like(nm) and nm.startswith(("a", "d", "tool"))
+           and abs(v) > MAX_LENGTH_STEP]
+    big += [f"{nm} moved {np.degrees(v):+.2f}°" for nm, v in d.items()
+            if nm.startswith(("alpha", "theta")) and abs(v) > MAX_ANGLE_STEP]
+    if big:
+        msgs.append("untrusted: implausible parameter steps from nominal (" + ", ".join(big[:4]) + ")")
+    if res.rms > res.rms_start * (1 + 1e-9) and res.rms > 1e-9:
+        msgs.append("untrusted: the fit made the residuals worse than the start model")
+    if ident.condition_number > 1e8:
+        msgs.append(f"ill-conditioned: condition number {ident.condition_number:.2g}")
+    return msgs
+
+
+def fit_nominal_mean(start: RobotModel, meas: Measurements, **kw) -> Identification:
+    """Thesis baseline ``closed_chain_nominal_mean``: each socket point is fixed to the mean of
+    the nominal model's ball positions, then the DH parameters are fitted to those fixed points
+    (biased: the nominal errors leak into the target; METHOD.md §5)."""
+    c = nominal_socket_centres(start, meas)
+    pts = c[meas.socket][:, None, :]
+    res = identify(start, Measurements(meas.q, points=pts), **kw)
+    res.method = "closed_chain_nominal_mean"
+    res.sockets, res.socket_names = c, meas.socket_names
+    if meas.distances:
+        res.warnings.append("known socket distances are not used by the nominal-mean baseline")
+    return res
+
+
+def warn_if_untrusted(res: Identification, label: str) -> None:
+    for w in res.warnings:
+        warnings.warn(f"{label}: {w}", RuntimeWarning, stacklevel=2)

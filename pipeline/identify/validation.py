@@ -1,0 +1,74 @@
+"""Validation (METHOD.md §6): per-sample position errors ‖e_p‖ [4.3] and the statistics of the
+thesis tables."""
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.geometry import fit_rigid_transform, transform_points
+from pipeline.kinematics import tool_points
+from pipeline.kinematics.model import RobotModel
+
+
+def _predicted(model: RobotModel, q: np.ndarray) -> np.ndarray:
+    p = tool_points(model, q)
+    return p.reshape(len(q), -1, 3)
+
+
+def mocap_errors(model: RobotModel, q: np.ndarray, points: np.ndarray, align: bool = False) -> np.ndarray:
+    """``(N, k)`` distances between predicted and measured tool points (NaN where missing).
+
+    ``align``: first fit the rigid transform predicted → measured (for data in a frame whose
+    relation to the model's world is unknown, e.g. a model identified on other data)."""
+    pred = _predicted(model, q)
+    meas = np.asarray(points, float).reshape(pred.shape)
+    if align:
+        ok = np.isfinite(meas).all(-1)
+        T, _ = fit_rigid_transform(pred[ok], meas[ok])
+        pred = transform_points(T, pred)
+    return np.linalg.norm(pred - meas, axis=-1)
+
+
+def closed_chain_errors(model: RobotModel, q: np.ndarray, socket: np.ndarray) -> np.ndarray:
+    """``(N,)`` distance of each predicted ball position from its socket's centre, the centre
+    being the mean of that socket's predictions (its least-squares estimate for this model)."""
+    p = _predicted(model, q)[:, 0]
+    socket = np.asarray(socket)
+    err = np.empty(len(q))
+    for s in np.unique(socket):
+        sel = socket == s
+        err[sel] = np.linalg.norm(p[sel] - p[sel].mean(axis=0), axis=1)
+    return err
+
+
+def error_stats(errors: np.ndarray) -> dict[str, float]:
+    """mean / std / max / rms / count of finite errors (metres)."""
+    e = np.asarray(errors, float).ravel()
+    e = e[np.isfinite(e)]
+    if not len(e):
+        return {"mean": float("nan"), "std": float("nan"), "max": float("nan"), "rms": float("nan"), "n": 0}
+    return {"mean": float(e.mean()), "std": float(e.std(ddof=1)) if len(e) > 1 else 0.0,
+            "max": float(e.max()), "rms": float(np.sqrt(np.mean(e ** 2))), "n": int(len(e))}
+
+
+def repetition_stats(per_model: list[dict[str, float]]) -> dict[str, float]:
+    """Thesis table layout over repetitions: mean / std / max of the per-model mean error and of
+    the per-model max error (Table 3.1, 4.4, 4.5)."""
+    means = np.array([s["mean"] for s in per_model])
+    maxes = np.array([s["max"] for s in per_model])
+    sd = (lambda v: float(v.std(ddof=1)) if len(v) > 1 else 0.0)
+    return {"mean_of_mean": float(means.mean()), "std_of_mean": sd(means), "max_of_mean": float(means.max()),
+            "mean_of_max": float(maxes.mean()), "std_of_max": sd(maxes), "max_of_max": float(maxes.max()),
+            "n_models": len(per_model)}
+
+
+def joint_coverage(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray, bins: int = 20):
+    """Per joint: fraction of the joint range visited (share of non-empty bins) and the
+    percentage histogram over ``bins`` bins of the range (thesis Fig. 4.7)."""
+    q = np.asarray(q, float)
+    frac = np.empty(q.shape[1])
+    hist = np.empty((q.shape[1], bins))
+    for j in range(q.shape[1]):
+        h, _ = np.histogram(q[:, j], bins=bins, range=(q_min[j], q_max[j]))
+        hist[j] = 100.0 * h / max(len(q), 1)
+        frac[j] = np.count_nonzero(h) / bins
+    return frac, hist

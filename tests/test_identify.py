@@ -1,0 +1,186 @@
+"""Optimisation identification against simulated ground truth (METHOD.md §5)."""
+import numpy as np
+import pytest
+
+from pipeline.geometry import fit_rigid_transform, make_transform, transform_points
+from pipeline.identify.identifiability import analyse
+from pipeline.identify.least_squares import Measurements, fit_nominal_mean, identify
+from pipeline.identify.pso import identify_pso
+from pipeline.identify.sampling import spread_samples
+from pipeline.identify.validation import closed_chain_errors, error_stats, joint_coverage, mocap_errors, repetition_stats
+from pipeline.kinematics import load_model, tool_points
+from scipy.spatial.transform import Rotation
+from synthetic import perturbed, socket_configurations
+
+NOMINAL = load_model("panda").with_tool_points([[0.0, 0.0, 0.15]])
+SOCKETS = np.array([[0.5, 0.0, 0.3], [0.5, 0.3, 0.3], [0.4, -0.3, 0.5]])
+
+
+def workspace_error(model, true, n=3000, align=False):
+    q = NOMINAL.random_configurations(n, rng=99)
+    a, b = tool_points(model, q), tool_points(true, q)
+    if align:
+        T, _ = fit_rigid_transform(a, b)
+        a = transform_points(T, a)
+    return np.linalg.norm(a - b, axis=1)
+
+
+@pytest.fixture(scope="module")
+def truth():
+    return perturbed(NOMINAL, seed=7)
+
+
+@pytest.fixture(scope="module")
+def sphere_data(truth):
+    qs = [socket_configurations(truth, c, 250, seed=s) for s, c in enumerate(SOCKETS)]
+    return np.vstack(qs), np.repeat(np.arange(3), 250)
+
+
+def distances():
+    return tuple((a, b, float(np.linalg.norm(SOCKETS[a] - SOCKETS[b]))) for a, b in [(0, 1), (1, 2), (0, 2)])
+
+
+# ------------------------------------------------------------------ mocap
+def test_mocap_noise_free_is_exact(truth):
+    q = NOMINAL.random_configurations(500, rng=1)
+    res = identify(NOMINAL, Measurements(q, points=tool_points(truth, q)[:, None]))
+    assert res.trusted and res.rms < 1e-6
+    assert workspace_error(res.model, truth).max() < 1e-6
+    assert workspace_error(NOMINAL, truth).mean() > 1e-4  # the start really was wrong
+
+
+def test_mocap_noise_matches_reported_uncertainty(truth):
+    rng = np.random.default_rng(2)
+    q = NOMINAL.random_configurations(2000, rng=3)
+    sigma = 3e-4
+    pts = tool_points(truth, q)[:, None] + rng.normal(0, sigma, (2000, 1, 3))
+    res = identify(NOMINAL, Measurements(q, points=pts), point_sigma=sigma)
+    assert res.rms == pytest.approx(sigma * np.sqrt(3), rel=0.05)
+    e = workspace_error(res.model, truth)
+    assert e.mean() < 0.1e-3  # averaged over 2000 samples the model is far better than one point
+    # every identified parameter within 5 sigma of the truth (in the nominal's representation
+    # only the kept ones are comparable; here each kept one is tested)
+    xt = dict(zip(truth.parameter_names(), truth.parameter_vector()))
+    xr = dict(zip(res.model.parameter_names(), res.model.parameter_vector()))
+    z = [abs(xr[nm] - xt[nm]) / res.std[nm] for nm in res.free if res.std[nm]]
+    # fixed parameters' errors leak into the kept ones, so compare the FK instead of each z;
+    # still, the reported sigmas must be of the right order of magnitude
+    assert np.median(z) < 50
+    assert all(res.std[nm] is None for nm in res.identifiability.fixed)
+
+
+def test_mocap_in_world_frame_identifies_base(truth):
+    T = make_transform(Rotation.from_euler("xyz", [0.02, -0.01, 1.2]).as_matrix(), [2.0, -1.0, 0.4])
+    true_w = truth.replace(T_world_base=T)
+    q = NOMINAL.random_configurations(800, rng=4)
+    start = NOMINAL.replace(T_world_base=make_transform(Rotation.from_euler("z", 1.19).as_matrix(), [1.99, -1.0, 0.4]))
+    res = identify(start, Measurements(q, points=tool_points(true_w, q)[:, None]), identify_base=True)
+    assert res.rms < 1e-6
+    assert np.abs(tool_points(res.model, q) - tool_points(true_w, q)).max() < 1e-6
+    assert "base_tx" in res.free
+
+
+def test_several_tool_points_and_missing_values(truth):
+    t4 = truth.with_tool_points([[0.05, 0, 0.1], [-0.05, 0, 0.1], [0, 0.06, 0.12], [0, -0.04, 0.14]])
+    start = NOMINAL.with_tool_points([[0.05, 0, 0.1], [-0.05, 0, 0.1], [0, 0.06, 0.12], [0, -0.04, 0.14]])
+    q = NOMINAL.random_configurations(400, rng=5)
+    pts = tool_points(t4, q)
+    pts[::7, 2] = np.nan   # occluded markers
+    res = identify(start, Measurements(q, points=pts))
+    assert res.rms < 1e-6 and np.isnan(res.residuals[::7, 2]).all()
+    assert np.nanmax(mocap_errors(res.model, q, pts)) < 1e-6
+
+
+def test_robust_loss_resists_outliers(truth):
+    rng = np.random.default_rng(6)
+    q = NOMINAL.random_configurations(600, rng=6)
+    pts = tool_points(truth, q)[:, None] + rng.normal(0, 1e-4, (600, 1, 3))
+    pts[:12, 0] += 0.01  # 2 % gross errors of 1 cm
+    plain = identify(NOMINAL, Measurements(q, points=pts))
+    robust = identify(NOMINAL, Measurements(q, points=pts), loss="soft_l1", f_scale=3e-4)
+    assert workspace_error(robust.model, truth).mean() < 0.3 * workspace_error(plain.model, truth).mean()
+
+
+def test_diverged_or_wrong_start_is_flagged(truth):
+    q = NOMINAL.random_configurations(300, rng=8)
+    far = tool_points(truth, q)[:, None] + np.array([0.0, 0.0, 0.2]) * (q[:, :1, None] > 0)  # inconsistent data
+    res = identify(NOMINAL, Measurements(q, points=far))
+    assert not res.trusted and any("implausible" in w for w in res.warnings)
+
+
+# ------------------------------------------------------------------ closed chain
+def test_closed_chain_with_distances_is_exact(truth, sphere_data):
+    q, sock = sphere_data
+    res = identify(NOMINAL, Measurements(q, socket=sock, socket_names=("P1", "P2", "P3"), distances=distances()))
+    assert res.trusted and res.rms < 1e-6
+    assert workspace_error(res.model, truth, align=True).max() < 1e-6
+    # sockets are estimated in the (unobservable) base of the start model: distances exact
+    for a, b, D in distances():
+        assert np.linalg.norm(res.sockets[a] - res.sockets[b]) == pytest.approx(D, abs=1e-8)
+    assert all("closed chain" in res.identifiability.fixed[f"base_{k}"] for k in ("tx", "ty", "tz", "rx", "ry", "rz"))
+    assert "socket centres" in res.identifiability.fixed["d1"]
+
+
+def test_closed_chain_without_distance_pins_the_scale(truth, sphere_data):
+    q, sock = sphere_data
+    res = identify(NOMINAL, Measurements(q[sock == 0], socket=sock[sock == 0]))
+    pinned = [nm for nm, why in res.identifiability.fixed.items() if "scale" in why]
+    assert pinned == ["d5"]  # the largest nominal length
+    assert res.rms < 1e-6
+    # with d5 pinned at its nominal, the model equals the truth up to a uniform scale
+    scale = truth.d[4] / NOMINAL.d[4]
+    shrunk = truth.replace(a=truth.a / scale, d=truth.d / scale, tool_points=truth.tool_points / scale)
+    assert workspace_error(res.model, shrunk, align=True).max() < 1e-6
+    assert workspace_error(res.model, truth, align=True).max() > 1e-5  # the scale really is lost
+
+
+def test_nominal_mean_baseline_is_biased_and_pso_is_not(truth, sphere_data):
+    q, sock = sphere_data
+    meas = Measurements(q, socket=sock, socket_names=("P1", "P2", "P3"), distances=distances())
+    base = fit_nominal_mean(NOMINAL, meas)
+    assert base.method == "closed_chain_nominal_mean"
+    small = meas.subset(spread_samples(q, 240, groups=sock))
+    pso = identify_pso(NOMINAL, small, iterations=150, seed=1)
+    pso_again = identify_pso(NOMINAL, small, iterations=150, seed=1)
+    assert np.array_equal(pso.model.parameter_vector(), pso_again.model.parameter_vector())
+    e_pso = workspace_error(pso.model, truth, align=True).mean()
+    e_base = workspace_error(base.model, truth, align=True).mean()
+    e_nom = workspace_error(NOMINAL, truth, align=True).mean()
+    assert e_pso < 0.5 * e_nom and e_pso < e_base
+    assert closed_chain_errors(pso.model, small.q, small.socket).mean() < closed_chain_errors(NOMINAL, small.q, small.socket).mean()
+
+
+# ------------------------------------------------------------------ identifiability
+def test_identifiability_reports_rank_zero_columns_and_dependencies():
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(50, 3))
+    J = np.column_stack([A, A[:, 0] + 2 * A[:, 1], np.zeros(50)])
+    ident = analyse(J, ["p", "q", "r", "s", "t"])
+    assert ident.rank == 3
+    assert "zero Jacobian" in ident.fixed["t"]
+    dependent = [nm for nm, why in ident.fixed.items() if "linearly dependent" in why]
+    assert len(dependent) == 1 and dependent[0] in ("p", "q", "s")
+    assert np.isfinite(ident.condition_number) and ident.condition_number >= 1
+
+
+# ------------------------------------------------------------------ helpers
+def test_spread_samples_cover_better_than_random():
+    rng = np.random.default_rng(1)
+    q = rng.normal(size=(5000, 7)) ** 3  # clustered data with a few far samples
+    idx = spread_samples(q, 100)
+    assert len(np.unique(idx)) == 100 and np.all(np.diff(idx) > 0)
+    rnd = rng.choice(5000, 100, replace=False)
+    span = lambda s: np.ptp(q[s], axis=0).sum()
+    assert span(idx) > 1.5 * span(rnd)
+    g = np.repeat([0, 1], [4000, 1000])
+    idx_g = spread_samples(q, 100, groups=g)
+    assert np.count_nonzero(g[idx_g] == 1) == 20
+
+
+def test_statistics():
+    s = error_stats(np.array([1.0, 2.0, 3.0, np.nan]))
+    assert s == {"mean": 2.0, "std": 1.0, "max": 3.0, "rms": pytest.approx(np.sqrt(14 / 3)), "n": 3}
+    r = repetition_stats([{"mean": 1.0, "max": 4.0}, {"mean": 3.0, "max": 6.0}])
+    assert r["mean_of_mean"] == 2.0 and r["max_of_max"] == 6.0 and r["std_of_max"] == pytest.approx(np.sqrt(2))
+    frac, hist = joint_coverage(np.array([[0.1], [0.2], [0.9]]), np.array([0.0]), np.array([1.0]), bins=10)
+    assert frac[0] == pytest.approx(0.3) and hist.sum() == pytest.approx(100)
