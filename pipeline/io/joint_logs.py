@@ -101,13 +101,12 @@ def _csv(file: TextFile, wanted, joints):
 
 
 def _configs(file: TextFile, wanted, joints):
-    data = file.data
     first = next(text for _, text, _ in file.lines() if text.strip())
     delimiter = next((d for d in ",;\t" if d in first), None)
     if delimiter is None:                           # numpy.savetxt default: single spaces
-        data = re.sub(rb"[ \t]+", b",", re.sub(rb"(?m)^[ \t]+|[ \t]+(?=\r?$)", b"", data))
-        delimiter = ","
-        file = TextFile(file.path, data)
+        data = re.sub(rb"(?m)^[ \t]+|[ \t]+(?=\r?$)", b"", file.data)
+        file, delimiter = TextFile(file.path, re.sub(rb"[ \t]+", b",", data)), ","
+        first = next(text for _, text, _ in file.lines() if text.strip())
     n = len(split_fields(first, delimiter))
     names = list(joints) if joints is not None and len(joints) == n else \
         [f"column {k + 1}" for k in range(n)]
@@ -136,9 +135,12 @@ def _is_number(text: str) -> bool:
 
 
 def _names_hint(have: Sequence[str], joints) -> str:
-    return (f"; if these are the robot's joints under other names, list them in session.yaml as "
-            f"joints.names: [{', '.join(have)}]") if joints is not None and \
-        len(have) == len(joints) else ""
+    if joints is None:
+        return ""
+    if len(have) != len(joints):
+        return f"; the log has {len(have)} joint columns, the robot {len(joints)} joints"
+    return (f"; if these are the robot's joints under other names, list them in session.yaml "
+            f"as joints.names: [{', '.join(have)}]")
 
 
 # --------------------------------------------------------------------------- rosbag

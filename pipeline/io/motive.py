@@ -239,8 +239,7 @@ def _read_header(file: TextFile) -> _Header:
                              expected="each header row once")
         rows[label], label_lines[label] = cells, line_no
     else:
-        raise InputError("no data rows after the header", file=path, row=line_no,
-                         expected="a 'Frame,Time (Seconds),…' row followed by data rows")
+        cells = [""]
     if line_no > MAX_HEADER_LINES or cells[0] != "Frame":
         raise InputError(f"no 'Frame,' row in the first {MAX_HEADER_LINES} lines", file=path,
                          expected="the Motive column header 'Frame,Time (Seconds),X,Y,Z,…'")
@@ -358,7 +357,7 @@ def read_motive(path: str | Path, *, up_axis: str = "y",
     check_increasing(path, frame_f, "Frame", block.locate, unit="")
     if np.any(frame_f != np.round(frame_f)):
         i = int(np.flatnonzero(frame_f != np.round(frame_f))[0])
-        raise InputError(f"frame number {frame_f[i]!r}", file=path, row=block.line(i),
+        raise InputError(f"frame number {frame_f[i]:g}", file=path, row=block.line(i),
                          column="Frame", expected="an integer")
     time_col = values[:, 1]
     check_increasing(path, time_col, "Time (Seconds)", block.locate)

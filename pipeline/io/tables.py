@@ -210,14 +210,15 @@ def _check_last_line(block: NumericBlock, delimiter: str) -> None:
     if len(tail) < 2:
         return
     last, prev = (decode(x).rstrip("\r").split(delimiter) for x in (tail[-1], tail[-2]))
-    shapes = [_shape(c) for c in prev if c.strip()]
-    if not shapes or None in shapes or len(set(shapes)) != 1:
+    shapes = {_shape(c) for c in prev if c.strip()} - {(0, False)}     # integers (frame) aside
+    if len(shapes) != 1 or None in shapes:
         return                                     # not a fixed-format file: cannot tell
     cell = last[-1].strip()
-    if cell and _shape(cell) != shapes[0]:
+    if cell and _shape(cell) not in shapes:
         raise InputError(f"last row ends in '{cell}', cut in the middle of a number; the file "
                          f"looks truncated", file=block.file.path, row=block.line(len(block) - 1),
-                         expected=f"numbers formatted like '{prev[-1].strip()}' and a final newline")
+                         expected="numbers with as many decimals as the row above and a final "
+                                  "newline")
 
 
 def _shape(cell: str):
@@ -243,8 +244,9 @@ def check_increasing(path: Path, values: np.ndarray, column: str, locate: Locate
     if bad.size:
         i = int(bad[0]) + 1
         kind = "is duplicated" if step[i - 1] == 0 else "goes backwards"
-        raise InputError(f"{column} {kind}: {values[i]:.9g} {unit} after {values[i - 1]:.9g} "
-                         f"{unit}".rstrip(), file=path, column=column,
+        u = f" {unit}" if unit else ""
+        raise InputError(f"{column} {kind}: {values[i]:.9g}{u} after {values[i - 1]:.9g}{u}",
+                         file=path, column=column,
                          expected="strictly increasing, unique values", **locate(i))
 
 
