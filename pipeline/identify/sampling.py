@@ -6,13 +6,16 @@ import numpy as np
 
 
 def spread_samples(q: np.ndarray, m: int, scale: np.ndarray | None = None,
-                   groups: np.ndarray | None = None, rng: int | None = 0) -> np.ndarray:
+                   groups: np.ndarray | None = None, rng: int | None = 0, oversample: int = 8) -> np.ndarray:
     """Indices of ``m`` samples chosen by farthest-point sampling in joint space.
 
     Joint coordinates are divided by ``scale`` (default: each joint's spread in the data) so
     every joint counts alike. With ``groups`` (e.g. the socket of each sample) the budget is
     split across groups in proportion to their size, each group sampled on its own. Greedy,
-    vectorised over samples: O(N·m). Returns sorted indices (all of them when N ≤ m).
+    vectorised over samples: O(N·m). Logs longer than ``oversample`` × m are first thinned to
+    that many evenly spaced samples (a 1 kHz log of smooth motion repeats itself from one
+    millisecond to the next), so the cost is O(oversample·m²). Returns sorted indices (all of
+    them when N ≤ m).
     """
     q = np.asarray(q, dtype=float)
     N = len(q)
@@ -25,6 +28,9 @@ def spread_samples(q: np.ndarray, m: int, scale: np.ndarray | None = None,
         out = [np.flatnonzero(groups == g)[spread_samples(q[groups == g], int(k), scale, None, rng)]
                for g, k in zip(labels, share)]
         return np.sort(np.concatenate(out))
+    if N > oversample * m:
+        keep = np.linspace(0, N - 1, oversample * m).round().astype(int)
+        return keep[spread_samples(q[keep], m, scale, None, rng, oversample)]
     s = np.ptp(q, axis=0) if scale is None else np.asarray(scale, float)
     x = q / np.where(s > 0, s, 1.0)
     first = int(np.random.default_rng(rng).integers(N))
