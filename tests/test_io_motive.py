@@ -256,6 +256,15 @@ def lines_of(path: Path) -> list[str]:
     return path.read_text(encoding="utf-8").split("\n")
 
 
+def edited(tmp_path: Path, edit, source: Path = V121, name: str = "edited.csv") -> Path:
+    """A copy of ``source`` whose list of lines (index 0 = line 1) ``edit`` changed in place."""
+    lines = lines_of(source)
+    edit(lines)
+    path = tmp_path / name
+    path.write_text("\n".join(lines))
+    return path
+
+
 def test_empty_file(tmp_path):
     (tmp_path / "empty.csv").write_text("")
     expect_error(tmp_path / "empty.csv", ["file is empty"])
@@ -308,10 +317,9 @@ def test_cut_mid_row_inside_number(tmp_path):
 
 
 def test_non_numeric_cell_names_row_and_column(tmp_path):
-    path = tmp_path / "x.csv"
-    lines = lines_of(V121)
-    lines[8] = lines[8].replace("0.110000,1.210000", "0.110000,1.2l0000", 1)
-    path.write_text("\n".join(lines))
+    def edit(lines):
+        lines[8] = lines[8].replace("0.110000,1.210000", "0.110000,1.2l0000", 1)
+    path = edited(tmp_path, edit)
     expect_error(path, ["row 9", "column 'Tool Position Y'", "'1.2l0000' is not a number"])
 
 
@@ -330,42 +338,37 @@ def test_not_a_motive_file(tmp_path):
 
 
 def test_unknown_header_row_label(tmp_path):
-    path = tmp_path / "g.csv"
-    lines = lines_of(V121)
-    lines[4] = lines[4].replace(",ID,", ",Identifier,", 1)
-    path.write_text("\n".join(lines))
+    def edit(lines):
+        lines[4] = lines[4].replace(",ID,", ",Identifier,", 1)
+    path = edited(tmp_path, edit)
     expect_error(path, ["row 5", "unknown header row ',Identifier,", "',Type'"])
 
 
 def test_header_row_twice(tmp_path):
-    path = tmp_path / "g.csv"
-    lines = lines_of(V121)
-    lines.insert(4, lines[3])
-    path.write_text("\n".join(lines))
+    def edit(lines):
+        lines.insert(4, lines[3])
+    path = edited(tmp_path, edit)
     expect_error(path, ["row 5", "second header row labelled 'Name' (first on line 4)"])
 
 
 def test_no_frame_row(tmp_path):
-    path = tmp_path / "g.csv"
-    lines = lines_of(V121)
-    lines[6] = "Frames" + lines[6][5:]
-    path.write_text("\n".join(lines))
+    def edit(lines):
+        lines[6] = "Frames" + lines[6][5:]
+    path = edited(tmp_path, edit)
     expect_error(path, ["unknown header row 'Frames"])
 
 
 def test_missing_type_row(tmp_path):
-    path = tmp_path / "g.csv"
-    lines = lines_of(V121)
-    del lines[2]
-    path.write_text("\n".join(lines))
+    def edit(lines):
+        del lines[2]
+    path = edited(tmp_path, edit)
     expect_error(path, ["row 6", "no ',Type,…' header row"])
 
 
 def test_rigid_body_without_position_columns(tmp_path):
-    path = tmp_path / "g.csv"
-    lines = lines_of(V121)
-    lines[5] = lines[5].replace("Rotation,Position,Position,Position", "Rotation,Pos,Pos,Pos", 1)
-    path.write_text("\n".join(lines))
+    def edit(lines):
+        lines[5] = lines[5].replace("Rotation,Position,Position,Position", "Rotation,Pos,Pos,Pos", 1)
+    path = edited(tmp_path, edit)
     expect_error(path, ["row 7", "Rigid Body 'Tool' has no Position X/Y/Z columns"])
 
 
@@ -409,27 +412,24 @@ def test_all_nan_marker_requested(tmp_path):
 
 
 def test_duplicated_frame_and_time(tmp_path):
-    path = tmp_path / "d.csv"
-    lines = lines_of(V121)
-    lines[9] = "1,0.004167" + lines[9][len("2,0.008333"):]
-    path.write_text("\n".join(lines))
+    def edit(lines):
+        lines[9] = "1,0.004167" + lines[9][len("2,0.008333"):]
+    path = edited(tmp_path, edit)
     expect_error(path, ["row 10", "column 'Frame'", "Frame is duplicated: 1 after 1",
                         "strictly increasing"])
 
 
 def test_non_monotonic_time(tmp_path):
-    path = tmp_path / "d.csv"
-    lines = lines_of(V121)
-    lines[10] = "3,0.002000" + lines[10][len("3,0.012500"):]
-    path.write_text("\n".join(lines))
+    def edit(lines):
+        lines[10] = "3,0.002000" + lines[10][len("3,0.012500"):]
+    path = edited(tmp_path, edit)
     expect_error(path, ["row 11", "column 'Time (Seconds)'", "goes backwards: 0.002 s after 0.008333 s"])
 
 
 def test_non_integer_frame(tmp_path):
-    path = tmp_path / "d.csv"
-    lines = lines_of(V121)
-    lines[10] = "3.5" + lines[10][1:]
-    path.write_text("\n".join(lines))
+    def edit(lines):
+        lines[10] = "3.5" + lines[10][1:]
+    path = edited(tmp_path, edit)
     expect_error(path, ["row 11", "frame number 3.5", "an integer"])
 
 
@@ -452,11 +452,10 @@ def test_unit_mismatch_body_moving_more_than_10_m(tmp_path):
 
 
 def test_data_beyond_the_header(tmp_path):
-    path = tmp_path / "w.csv"
-    lines = lines_of(V121)
-    for i in range(7, 11):
-        lines[i] += ",7.0" if i == 9 else ","
-    path.write_text("\n".join(lines))
+    def edit(lines):
+        for i in range(7, 11):
+            lines[i] += ",7.0" if i == 9 else ","
+    path = edited(tmp_path, edit)
     expect_error(path, ["row 10", "data beyond the last header column", "field 21"])
 
 
@@ -473,11 +472,10 @@ def test_trailing_empty_cells_and_blank_lines_are_fine(tmp_path):
 
 
 def test_blank_line_shifts_reported_row(tmp_path):
-    path = tmp_path / "w.csv"
-    lines = lines_of(V121)
-    lines.insert(9, "")                                       # data row 3 is now on line 11
-    lines[11] = "1" + lines[11][1:]
-    path.write_text("\n".join(lines))
+    def edit(lines):
+        lines.insert(9, "")                                       # data row 3 is now on line 11
+        lines[11] = "1" + lines[11][1:]
+    path = edited(tmp_path, edit)
     expect_error(path, ["row 12", "Frame goes backwards"])
 
 
@@ -565,3 +563,18 @@ def _hamilton(p, q):
                             pw * qy - px * qz + py * qw + pz * qx,
                             pw * qz + px * qy - py * qx + pz * qw,
                             pw * qw - px * qx - py * qy - pz * qz])
+
+
+def test_asset_named_twice(tmp_path):
+    def edit(lines):
+        for i in range(2, 7):
+            cells = lines[i].split(",")
+            lines[i] = ",".join(cells + cells[14:17])             # Base:Marker1 again, at the end
+        for i in range(7, 11):
+            lines[i] += ",0,0,0"
+    path = edited(tmp_path, edit)
+    expect_error(path, ["row 6", "Marker 'Base:Marker1' appears twice", "field 21"])
+
+
+def test_bad_up_axis():
+    expect_error(V121, ["up_axis 'x'", "key 'mocap.up_axis'"], up_axis="x")

@@ -274,7 +274,7 @@ class _Group(NamedTuple):
     fields: dict        # (sub-header lower-case, axis upper-case) → field index
 
 
-def _groups(header: _Header) -> list[_Group]:
+def _groups(path: Path, header: _Header) -> list[_Group]:
     rows = header.rows
     types, names = rows["Type"], rows["Name"]
     ids = rows.get("ID", [""] * len(types))
@@ -288,8 +288,9 @@ def _groups(header: _Header) -> list[_Group]:
         key = (types[j], names[j], ids[j])
         if key != prev:
             if (types[j], names[j]) in seen:
-                raise InputError(f"{types[j]} '{names[j]}' appears twice", file=None,
-                                 column=names[j], expected="unique asset names")
+                raise InputError(f"{types[j]} '{names[j]}' appears twice", file=path,
+                                 row=header.frame_line - 1, column=f"field {j + 1}",
+                                 expected="unique asset names")
             seen.add((types[j], names[j]))
             groups.append(_Group(types[j], names[j], {}))
             prev = key
@@ -321,15 +322,13 @@ def read_motive(path: str | Path, *, up_axis: str = "y",
     (a mapping name → config key makes the error name the key, e.g. ``mocap.tool_body``).
     """
     if up_axis not in R_WORLD_FILE:
-        raise InputError(f"up_axis '{up_axis}'", key="up_axis", expected="'y' or 'z'")
+        raise InputError(f"up_axis '{up_axis}'", file=path, key="mocap.up_axis",
+                         expected="'y' or 'z'")
     file = TextFile.read(path)
     path = file.path
     header = _read_header(file)
     meta = header.meta
-    try:
-        groups = _groups(header)
-    except InputError as exc:
-        raise InputError(str(exc), file=path, row=header.frame_line - 1) from None
+    groups = _groups(path, header)
     scale = _length_scale(path, meta)
     bodies, points, ignored = _plan(path, header, groups, meta)
 
