@@ -156,6 +156,11 @@ def ik(model: RobotModel, T_world_tool, *, q6_singular=0.0, tol: float = 1e-9,
     T = T[None] if T.ndim == 2 else T
     if T.ndim != 3 or T.shape[1:] != (4, 4):
         raise ValueError(f"expected poses of shape (N, 4, 4), got {T.shape}")
+    with np.errstate(invalid="ignore"):      # out-of-reach poses give NaN branches
+        return _ik(model, T, q6_singular, tol, tol_singular)
+
+
+def _ik(model: RobotModel, T: np.ndarray, q6_singular, tol: float, tol_singular: float) -> IKResult:
     N = len(T)
     Tb = invert_transform(model.T_world_base) @ T @ invert_transform(model.T_last_tool)
     th, d, a, al = model.theta, model.d, model.a, model.alpha

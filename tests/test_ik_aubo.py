@@ -1,0 +1,153 @@
+"""Closed-form AUBO-i5 IK [1.10–1.11] against forward kinematics (the truth)."""
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from pipeline.geometry import make_transform
+from pipeline.kinematics import fk, load_model
+from pipeline.kinematics.ik_aubo import (check_structure, equivalent_near, follow_path, ik, nearest_solution,
+                                         pose_errors, singularity_measures, wrap_angle)
+
+AUBO = load_model("aubo_i5")
+
+
+def generating_distance(res, q):
+    """Per pose: smallest wrapped max-abs joint difference between q and a valid solution."""
+    d = np.abs(wrap_angle(res.q - q[:, None, :])).max(axis=-1)
+    return np.where(res.valid, d, np.inf).min(axis=1)
+
+
+def assert_solutions_reproduce(model, res, T, tol=1e-9):
+    """Recompute FK of every returned solution (not trusting res.pos_err)."""
+    idx = np.nonzero(res.valid)
+    pos, rot = pose_errors(fk(model, res.q[idx]), T[idx[0]])
+    assert pos.max() <= tol and rot.max() <= tol
+    assert model.within_limits(res.q[idx]).all()
+
+
+def test_10000_random_poses_all_solutions_exact_and_generator_found():
+    q = AUBO.random_configurations(10_000, rng=7)
+    T = fk(AUBO, q)
+    t0 = time.perf_counter()
+    res = ik(AUBO, T, tol=1e-6)          # accept loosely, then demand 1e-9 below
+    elapsed = time.perf_counter() - t0
+    assert_solutions_reproduce(AUBO, res, T, tol=1e-9)
+    assert generating_distance(res, q).max() < 1e-7
+    assert res.n_solutions.max() == 8 and res.n_solutions.min() >= 1
+    assert elapsed < 3.0, f"IK of 10 000 poses took {elapsed:.2f} s"
+
+
+def test_default_tolerance_keeps_the_generator():
+    q = AUBO.random_configurations(2000, rng=8)
+    res = ik(AUBO, fk(AUBO, q))
+    assert generating_distance(res, q).max() < 1e-7
+
+
+def test_thesis_eq_1_10_gives_q1_as_written():
+    """[1.10–1.11] with A1 = d6·a_y − p_y, B1 = d6·a_x − p_x holds for this table."""
+    q = AUBO.random_configurations(500, rng=3)
+    T = fk(AUBO, q)
+    p, a = T[:, :3, 3], T[:, :3, 2]
+    d2, d6 = AUBO.d[1], AUBO.d[5]
+    A1, B1 = d6 * a[:, 1] - p[:, 1], d6 * a[:, 0] - p[:, 0]
+    R1 = np.sqrt(A1 ** 2 + B1 ** 2 - d2 ** 2)
+    cand = np.stack([np.arctan2(A1, B1) - np.arctan2(d2, s * R1) for s in (1, -1)], axis=1)
+    assert np.abs(wrap_angle(cand - q[:, :1])).min(axis=1).max() < 1e-9
+
+
+def aubo_variant(seed):
+    """AUBO-type chain with perturbed lengths / offsets, a base pose and a tool."""
+    rng = np.random.default_rng(seed)
+    d = AUBO.d * rng.uniform(0.7, 1.3, 6)
+    a = AUBO.a * rng.uniform(0.7, 1.3, 6)
+    theta = AUBO.theta + rng.uniform(-0.3, 0.3, 6)
+    base = make_transform(Rotation.random(random_state=seed).as_matrix(), rng.uniform(-1, 1, 3))
+    tool = make_transform(Rotation.random(random_state=seed + 1).as_matrix(), rng.uniform(-0.1, 0.1, 3))
+    return AUBO.replace(a=a, d=d, theta=theta, T_world_base=base, T_last_tool=tool)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1))
+def test_property_variants_with_base_and_tool(seed):
+    model = aubo_variant(seed)
+    q = model.random_configurations(50, rng=seed)
+    T = fk(model, q)
+    res = ik(model, T)
+    assert_solutions_reproduce(model, res, T)
+    assert generating_distance(res, q).max() < 1e-7
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-3.05, 3.05), min_size=6, max_size=6))
+def test_property_any_configuration_is_recovered(qs):
+    q = np.array(qs)[None]
+    res = ik(AUBO, fk(AUBO, q), q6_singular=q[0, 5])
+    assert generating_distance(res, q)[0] < 1e-6
+
+
+def test_wrist_singularity_reported_and_q6_chosen():
+    q = np.array([[0.3, -0.4, 1.2, 0.5, 0.0, 0.7]])     # θ5 = q5 = 0: z6 ∥ z4
+    T = fk(AUBO, q)
+    res = ik(AUBO, T, q6_singular=0.7)
+    assert res.wrist_singular[0][res.valid[0]].all()
+    assert generating_distance(res, q)[0] < 1e-9
+    other = ik(AUBO, T, q6_singular=-1.0)                 # any q6 works; joint 4 compensates
+    assert other.reachable[0]
+    assert_solutions_reproduce(AUBO, other, T)
+    assert np.allclose(other.q[0][other.valid[0]][:, 5], -1.0)
+
+
+def test_elbow_full_stretch_reported():
+    q = np.array([[0.2, 0.3, 0.0, 0.4, 1.0, 0.5]])       # θ3 = 0: arm straight
+    res = ik(AUBO, fk(AUBO, q))
+    assert res.elbow_singular[0][res.valid[0]].any()
+    assert generating_distance(res, q)[0] < 1e-6
+    assert singularity_measures(AUBO, q)["sin3"][0] < 1e-12
+
+
+def test_shoulder_singularity_reported():
+    d2, d6 = AUBO.d[1], AUBO.d[5]
+    T = make_transform(np.diag([1.0, -1.0, -1.0]), [-d2, 0.0, 0.45 - d6])   # wrist centre at radius d2
+    res = ik(AUBO, T)
+    assert res.shoulder_singular[0] and res.reachable[0]
+    assert_solutions_reproduce(AUBO, res, T[None])
+
+
+def test_unreachable_pose_gives_no_solution_without_warnings():
+    T = make_transform(np.eye(3), [2.0, 0.0, 0.3])
+    with np.errstate(all="raise"):
+        res = ik(AUBO, T)
+    assert not res.reachable[0] and res.n_solutions[0] == 0
+
+
+def test_structure_check_rejects_other_chains():
+    with pytest.raises(ValueError, match="6R modified-DH"):
+        check_structure(load_model("panda"))
+    with pytest.raises(ValueError, match="not an AUBO"):
+        check_structure(AUBO.replace(alpha=AUBO.alpha + 0.1))
+
+
+def test_equivalent_near_wraps_within_limits():
+    lo, hi = np.full(1, -2 * np.pi), np.full(1, 2 * np.pi)
+    assert np.isclose(equivalent_near(np.array([3.0]), np.array([-3.0]), lo, hi)[0], 3.0 - 2 * np.pi)
+    narrow = np.full(1, np.radians(175))
+    assert np.isclose(equivalent_near(np.array([3.0]), np.array([-3.0]), -narrow, narrow)[0], 3.0)
+    assert np.isnan(equivalent_near(np.array([3.1]), np.array([0.0]), -narrow, narrow)[0])
+
+
+def test_nearest_solution_and_continuous_following():
+    q0 = np.array([0.3, -0.4, 1.2, 0.5, 1.0, 0.7])
+    path = q0 + np.linspace(0, 0.2, 30)[:, None] * np.array([1, -1, 0.5, 0.3, -0.2, 0.4])
+    res = ik(AUBO, fk(AUBO, path))
+    k, q, dist = nearest_solution(res.q[0], res.valid[0], q0 + 0.01, AUBO)
+    assert np.allclose(q, q0, atol=1e-9) and dist == pytest.approx(np.sqrt(6) * 0.01, rel=1e-6)
+    followed, branch, fail = follow_path(res, q0, AUBO)
+    assert fail == -1 and len(set(branch)) == 1
+    assert np.allclose(followed, path, atol=1e-9)
+    weights = np.array([1, 1, 1, 0, 0, 0.0])
+    _, qw, _ = nearest_solution(res.q[0], res.valid[0], q0, AUBO, weights)
+    assert np.allclose(qw[:3], q0[:3], atol=1e-9)
