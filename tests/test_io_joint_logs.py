@@ -335,3 +335,8 @@ def test_rosbag_missing_path(tmp_path):
 def test_rosbag_not_a_bag(tmp_path):
     path = write(tmp_path, "x.bag", "hello")
     expect_error(path, ["cannot read the bag"], "rosbag")
+
+
+def test_rosbag_folder_without_metadata(tmp_path):
+    (tmp_path / "bag").mkdir()
+    expect_error(tmp_path / "bag", ["cannot read the bag", "metadata"], "rosbag")

@@ -175,7 +175,7 @@ def _rosbag(path: Path, wanted, topic):
                 rows.append(position[idx])
                 stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
                 bag_times.append(bag_ns * 1e-9)
-    except AnyReaderError as exc:
+    except (AnyReaderError, OSError) as exc:
         raise InputError(f"cannot read the bag: {exc}", file=path,
                          expected="a ROS 1 .bag, a ROS 2 .mcap/.db3 file or a ROS 2 bag folder") \
             from None
