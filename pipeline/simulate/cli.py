@@ -1,0 +1,57 @@
+"""``pipeline simulate``: write the default raw recordings and their ground truth."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import click
+
+from pipeline.io.files import atomic_write_text
+from pipeline.simulate.config import load_simulation_config
+
+
+@click.command(name="simulate")
+@click.option("--config", "config_path", default="configs/simulation.yaml", show_default=True,
+              type=click.Path(dir_okay=False), help="Simulation config (every knob documented there).")
+@click.option("--raw", "raw_dir", default="raw/", show_default=True, type=click.Path(file_okay=False),
+              help="Folder to write the sessions into (truth goes to <raw>/_truth/).")
+@click.option("--small", is_flag=True, help="Apply the 'small' preset (a few seconds; for tests).")
+@click.option("--preset", "presets", multiple=True,
+              help="Apply a named preset of the config (repeatable, e.g. --preset exact).")
+@click.option("--seed", type=int, default=None, help="Override the config's seed.")
+@click.option("--workers", type=int, default=None, help="Override the number of worker processes.")
+@click.option("--pipeline-config", "pipeline_config", type=click.Path(dir_okay=False), default=None,
+              help="Only write the default pipeline config for these sessions (datasets, known "
+                   "socket distances) to this path, and exit.")
+def command(config_path, raw_dir, small, presets, seed, workers, pipeline_config):
+    """Generate realistic raw recordings (Motive CSV + joint logs) with ground truth.
+
+    Sessions: circles (C), rsa (R), grid (G) with an OptiTrack take and a robot log, and the
+    sphere sessions sph_<P>_r<k> (robot log only). Deterministic for a given seed.
+    """
+    from pipeline.simulate.sessions import pipeline_config_text, session_specs, simulate_all
+
+    names = (["small"] if small else []) + list(presets)
+    cfg = load_simulation_config(config_path, names, seed)
+    if workers is not None:
+        cfg = cfg.model_copy(update={"workers": max(1, workers)})
+    if pipeline_config:
+        atomic_write_text(pipeline_config, pipeline_config_text(cfg, str(config_path)))
+        click.echo(f"wrote {pipeline_config}")
+        return
+    raw = Path(raw_dir)
+    specs = session_specs(cfg)
+    label = f" (presets: {', '.join(names)})" if names else ""
+    click.echo(f"simulating {len(specs)} sessions into {raw}/ (seed {cfg.seed}){label}")
+    started = time.perf_counter()
+    done = []
+
+    def progress(res):
+        done.append(res)
+        click.echo(f"  [{len(done):2d}/{len(specs)}] {res.name:<12} {res.kind:<7} "
+                   f"{res.duration_s:7.1f} s recorded  {res.bytes / 1e6:7.1f} MB  {res.seconds:5.1f} s")
+
+    results = simulate_all(cfg, raw, progress)
+    total = sum(r.bytes for r in results)
+    click.echo(f"done: {len(results)} sessions, {total / 1e6:.1f} MB in {time.perf_counter() - started:.1f} s; "
+               f"ground truth in {raw / '_truth'}/")
