@@ -5,6 +5,7 @@ else to the repository the package was installed from.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline.errors import InputError
@@ -50,3 +51,61 @@ def robot_config(name_or_path: str | Path) -> Path:
 
 def robot_configs() -> list[Path]:
     return sorted(robots_dir().glob("*.yaml"))
+
+
+@dataclass(frozen=True)
+class Catalog:
+    """Where a run reads and writes. Stages never build paths themselves (DESIGN.md §2)."""
+
+    raw: Path
+    processed: Path
+    reports: Path
+    config: Path
+
+    @classmethod
+    def default(cls, raw=None, processed=None, reports=None, config=None) -> "Catalog":
+        root = project_root()
+        return cls(Path(raw or root / "raw"), Path(processed or root / "processed"),
+                   Path(reports or root / "reports"), Path(config or root / "configs" / "pipeline.yaml"))
+
+    # raw -----------------------------------------------------------------------------
+    def session_dir(self, session: str) -> Path:
+        return self.raw / session
+
+    def session_yaml(self, session: str) -> Path:
+        return self.raw / session / "session.yaml"
+
+    def sessions(self) -> list[str]:
+        """Every session folder in raw/ (``_truth`` and hidden folders excluded)."""
+        if not self.raw.is_dir():
+            return []
+        return sorted(p.parent.name for p in self.raw.glob("*/session.yaml")
+                      if not p.parent.name.startswith(("_", ".")))
+
+    def truth_dir(self) -> Path:
+        """Simulator ground truth — for benchmarks and tests only, never read by the pipeline."""
+        return self.raw / "_truth"
+
+    # processed -------------------------------------------------------------------------
+    def stage_file(self, session: str, stage: str) -> Path:
+        return self.processed / session / f"{stage}.parquet"
+
+    def dataset_file(self, dataset: str, name: str) -> Path:
+        return self.processed / "datasets" / dataset / name
+
+    def results_file(self, name: str) -> Path:
+        return self.processed / "results" / f"{name}.parquet"
+
+    def manifest_dir(self) -> Path:
+        return self.processed / "_manifest"
+
+    # reports ---------------------------------------------------------------------------
+    def report_dir(self, dataset: str, repetition: int | None = None) -> Path:
+        d = self.reports / dataset
+        return d / f"rep{repetition}" if repetition is not None else d
+
+    def summary_file(self) -> Path:
+        return self.reports / "summary.md"
+
+    def rerun_file(self, name: str) -> Path:
+        return self.reports / "rerun" / f"{name}.rrd"

@@ -20,6 +20,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                "Validate every robot config and export the nominal models (YAML + URDF)."),
     "export": ("pipeline.commands:export_command",
                "Export a robot config or model.yaml as model.yaml and model.urdf."),
+    "run": ("pipeline.run:run_command",
+            "Run the calibration DAG (sessions → datasets → validations → reports), incrementally."),
     "simulate": ("pipeline.simulate.cli:command",
                  "Generate realistic raw recordings (Motive CSV + joint logs) with ground truth."),
     "dualbase": ("pipeline.dualbase:command",

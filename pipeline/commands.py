@@ -99,7 +99,7 @@ def export_command(model_path, out, convention):
 # Stages `make all` runs, in order, once their modules exist: (label, module, callable name).
 PIPELINE_STEPS = [
     ("simulate default recordings (raw/ empty)", "pipeline.simulate.cli", "simulate_default"),
-    ("run the pipeline DAG", "pipeline.dag", "run_default"),
+    ("run the pipeline DAG", "pipeline.run", "run_default"),
 ]
 
 

@@ -1,0 +1,238 @@
+"""Dataset tasks (the shell around :mod:`pipeline.identify`): gather the sessions of a dataset,
+identify one model per repetition plus the pooled one, export them, and validate every model on
+every validation set (METHOD.md §5–§6, DESIGN.md §5–§6)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pipeline.errors import InputError
+from pipeline.identify import validation as V
+from pipeline.identify.least_squares import Measurements, fit_nominal_mean, identify
+from pipeline.identify.pso import identify_pso
+from pipeline.identify.sampling import spread_samples
+from pipeline.io.parquet import read_parquet, write_parquet
+from pipeline.kinematics import export_model, load_model
+from pipeline.kinematics.model import RobotModel
+from pipeline.stages.session import load_session, read_joints_table, read_static_table, session_model
+
+CLOSED_CHAIN = ("closed_chain", "closed_chain_nominal_mean", "pso")
+DEFAULT_MAX_SAMPLES = {"closed_chain": 3000, "closed_chain_nominal_mean": 3000, "pso": 400, "mocap": 5000}
+
+
+# --------------------------------------------------------------------------- data assembly
+def sphere_data(catalog, sessions: list[str]):
+    """Joint samples of sphere sessions with their socket index; sockets named by ``point``."""
+    qs, points, reps = [], [], []
+    for s in sessions:
+        spec = load_session(catalog, s)
+        if spec.kind != "sphere":
+            raise InputError(f"session '{s}' is kind '{spec.kind}'", file=catalog.session_yaml(s), key="kind",
+                             expected="'sphere' for a closed-chain dataset")
+        _, q = read_joints_table(catalog, s)
+        qs.append(q)
+        points += [spec.point] * len(q)
+        reps += [spec.repetition] * len(q)
+    names = tuple(dict.fromkeys(points))
+    socket = np.array([names.index(p) for p in points])
+    return np.vstack(qs), socket, names, np.array(reps, dtype=object)
+
+
+def static_data(catalog, sessions: list[str]):
+    """Static pose tables: q, points (N, k, 3) and their frame."""
+    qs, ps, frames = [], [], set()
+    for s in sessions:
+        q, p, frame = read_static_table(catalog, s)
+        qs.append(q)
+        ps.append(p)
+        frames.add(frame)
+    if len(frames) > 1:
+        raise InputError(f"sessions {sessions} mix frames {sorted(frames)}", key="table.frame",
+                         expected="one frame (base or world) per dataset")
+    return np.vstack(qs), np.concatenate(ps), frames.pop()
+
+
+def mocap_static_windows(catalog, sessions: list[str]):
+    """Averaged static windows of R/G sessions: q and tool points in the robot base."""
+    qs, ps = [], []
+    for s in sessions:
+        path = catalog.stage_file(s, "windows")
+        if not path.exists():
+            raise InputError(f"session '{s}' has no static windows (its mocap stages did not run)",
+                             file=path, expected="a random/grid session with mocap")
+        df, _ = read_parquet(path)
+        qcols = [c for c in df.columns if c.startswith("q.")]
+        pcols = [c for c in df.columns if c.startswith("p.")]
+        qs.append(df[qcols].to_numpy())
+        ps.append(df[pcols].to_numpy().reshape(len(df), -1, 3))
+    return np.vstack(qs), np.concatenate(ps)
+
+
+def start_model(catalog, ctx_robot: str, sessions: list[str]) -> RobotModel:
+    spec = load_session(catalog, sessions[0])
+    model = session_model(spec)
+    if spec.robot != ctx_robot and ctx_robot:
+        model = session_model(spec)  # the session's robot wins: it is what was recorded
+    return model
+
+
+# --------------------------------------------------------------------------- identification
+def _run_method(method: str, start: RobotModel, meas: Measurements, spec, identify_base: bool):
+    kw = {"fix": tuple(spec.fix), "identify_base": identify_base}
+    if method == "closed_chain":
+        return identify(start, meas, loss=spec.loss, **kw)
+    if method == "closed_chain_nominal_mean":
+        return fit_nominal_mean(start, meas, loss=spec.loss, **kw)
+    if method == "pso":
+        return identify_pso(start, meas, **kw)
+    if method == "mocap":
+        return identify(start, meas, loss=spec.loss, **kw)
+    raise InputError(f"method '{method}' is not an optimisation method")
+
+
+def parameters_frame(dataset: str, label: str, res) -> pd.DataFrame:
+    names = res.start.parameter_names()
+    x0, x1 = res.start.parameter_vector(), res.model.parameter_vector()
+    return pd.DataFrame({"dataset": dataset, "model": label, "parameter": names, "nominal": x0,
+                         "identified": x1, "delta": x1 - x0,
+                         "std": [res.std.get(nm) for nm in names],
+                         "status": ["identified" if nm in res.free else "fixed" for nm in names],
+                         "reason": [res.identifiability.fixed.get(nm, "") for nm in names]})
+
+
+def identify_dataset(ctx, task, *upstream):
+    """Identify the dataset's model(s); write model.yaml/model.urdf and the parameter table."""
+    cat = ctx.catalog
+    name = task.params["dataset"]
+    spec = ctx.config.datasets[name]
+    method = spec.method
+    sessions = list(spec.sessions)
+    start = start_model(cat, ctx.config.robot, sessions)
+    kinds = {load_session(cat, s).kind for s in sessions}
+    groups: list[tuple[str, np.ndarray | None]] = [("pooled", None)]
+    frame = "base"
+    if method in CLOSED_CHAIN:
+        q, socket, names, reps = sphere_data(cat, sessions)
+        index = {nm: i for i, nm in enumerate(names)}
+        dist = []
+        for dd in spec.distances:
+            if dd.points[0] not in index or dd.points[1] not in index:
+                raise InputError(f"distance between {list(dd.points)} names a point without sessions",
+                                 file=cat.config, key=f"datasets.{name}.distances",
+                                 expected=f"points among {list(names)}")
+            dist.append((index[dd.points[0]], index[dd.points[1]], dd.value))
+        meas = Measurements(q, socket=socket, socket_names=names, distances=tuple(dist))
+        frame = "socket"
+        if spec.repeat_by == "repetition":
+            for r in sorted({r for r in reps if r is not None}):
+                groups.append((f"rep{r}", reps == r))
+    elif method == "mocap":
+        if kinds == {"static"}:
+            q, pts, frame = static_data(cat, sessions)
+        else:
+            q, pts = mocap_static_windows(cat, sessions)
+        if start.n_tool_points != pts.shape[1]:
+            start = start.with_tool_points(np.resize(start.tool_points, (pts.shape[1], 3)))
+        meas = Measurements(q, points=pts)
+    else:
+        raise InputError(f"method '{method}' is not handled here", key=f"datasets.{name}.method")
+    budget = spec.max_samples or DEFAULT_MAX_SAMPLES.get(method, 3000)
+    models, tables = [], []
+    for label, mask in groups:
+        sub = meas if mask is None else meas.subset(np.flatnonzero(mask))
+        n_all = len(sub.q)
+        idx = spread_samples(sub.q, budget, groups=sub.socket) if n_all > budget else np.arange(n_all)
+        res = _run_method(method, start, sub.subset(idx), spec, identify_base=(frame == "world"))
+        out_dir = cat.report_dir(name) if label == "pooled" else cat.report_dir(name) / label
+        std = {k: v for k, v in res.std.items()}
+        source = {"dataset": name, "method": res.method, "model": label, "sessions": sessions,
+                  "samples": int(len(idx)), "samples_available": int(n_all), "frame": frame,
+                  "rank": res.identifiability.rank,
+                  "condition_number": float(res.identifiability.condition_number),
+                  "rms_mm": res.rms * 1e3, "trusted": res.trusted, "warnings": res.warnings}
+        y, u = export_model(res.model, out_dir, std=std, source=source)
+        tables.append(parameters_frame(name, label, res))
+        models.append({"label": label, "model_yaml": str(y), "model_urdf": str(u), "frame": frame,
+                       "samples": int(len(idx)), "samples_available": int(n_all), "rms": res.rms,
+                       "rms_start": res.rms_start, "trusted": res.trusted, "warnings": res.warnings,
+                       "rank": res.identifiability.rank, "condition_number": res.identifiability.condition_number,
+                       "fixed": res.identifiability.fixed, "seconds": res.seconds, "method": res.method,
+                       "sockets": None if res.sockets is None else np.asarray(res.sockets).tolist(),
+                       "socket_names": list(res.socket_names),
+                       "correlation": np.asarray(res.correlation).tolist(), "free": res.free,
+                       "tool_nominal": start.tool_points.tolist()})
+    write_parquet(pd.concat(tables, ignore_index=True), cat.results_file(f"{name}_parameters"),
+                  units={"nominal": "m | rad", "identified": "m | rad", "delta": "m | rad", "std": "m | rad"},
+                  dataset=name, method=method)
+    return {"dataset": name, "method": method, "models": models, "start_yaml": None}
+
+
+# --------------------------------------------------------------------------- validation
+def validation_sessions(ctx, entry: str) -> list[str]:
+    if entry in ctx.config.datasets:
+        return list(ctx.config.datasets[entry].sessions)
+    return [entry]
+
+
+def _with_session_tool(model: RobotModel, spec, tool_nominal) -> RobotModel:
+    """The model's identified tool points when they calibrate the tool this session used (same
+    nominal tool), else the session's nominal tool points (another tool: marker body vs ball)."""
+    session_tool = session_model(spec).tool_points
+    if tool_nominal is not None and np.shape(tool_nominal) == session_tool.shape \
+            and np.allclose(tool_nominal, session_tool, atol=1e-9):
+        return model
+    return model.with_tool_points(session_tool)
+
+
+def evaluate_on_session(catalog, model: RobotModel, session: str, model_frame: str,
+                        tool_nominal=None) -> np.ndarray:
+    """Per-sample position errors (m) of ``model`` on one recorded session."""
+    spec = load_session(catalog, session)
+    m = _with_session_tool(model, spec, tool_nominal)
+    if spec.kind == "sphere":
+        _, q = read_joints_table(catalog, session)
+        return V.closed_chain_errors(m.with_tool_points(m.tool_points[:1]), q, np.zeros(len(q), int))
+    if spec.kind == "static":
+        q, pts, frame = read_static_table(catalog, session)
+        if m.n_tool_points != pts.shape[1]:
+            raise InputError(f"session has {pts.shape[1]} measured points but {m.n_tool_points} tool points",
+                             file=catalog.session_yaml(session), key="tool",
+                             expected="one tool point per measured point")
+        return V.mocap_errors(m, q, pts, align=(frame == "world" or model_frame != frame)).ravel()
+    q, pts = mocap_static_windows(catalog, [session])
+    return V.mocap_errors(m, q, pts, align=(model_frame != "base")).ravel()
+
+
+def validate(ctx, task, *upstream):
+    """Every model of this dataset (or the nominal) on every validation set."""
+    cat = ctx.catalog
+    name = task.params["dataset"]
+    if name == "nominal":
+        models = [{"label": "nominal", "model_yaml": None, "frame": "base"}]
+    else:
+        models = upstream[0]["models"]
+    rows, samples = [], []
+    for entry in ctx.config.validation:
+        for m in models:
+            errs = []
+            for s in validation_sessions(ctx, entry):
+                spec = load_session(cat, s)
+                model = load_model(m["model_yaml"]) if m["model_yaml"] else session_model(spec)
+                e = evaluate_on_session(cat, model, s, m["frame"], m.get("tool_nominal"))
+                errs.append(e)
+                samples.append(pd.DataFrame({"dataset": name, "model": m["label"], "validation": entry,
+                                             "session": s, "sample": np.arange(len(e)), "error": e}))
+            st = V.error_stats(np.concatenate(errs))
+            rows.append({"dataset": name, "model": m["label"], "validation": entry, **st})
+    stats = pd.DataFrame(rows)
+    write_parquet(pd.concat(samples, ignore_index=True) if samples else pd.DataFrame(),
+                  cat.results_file(f"{name}_errors"), units={"error": "m"}, dataset=name)
+    write_parquet(stats, cat.results_file(f"{name}_validation"),
+                  units={"mean": "m", "std": "m", "max": "m", "rms": "m"}, dataset=name)
+    return {"dataset": name, "stats": rows, "models": models}
+
+
+def dataset_report_outputs(catalog, name: str, spec) -> list[Path]:
+    return [catalog.report_dir(name) / "model.yaml", catalog.results_file(f"{name}_parameters")]

@@ -1,0 +1,116 @@
+"""End-to-end runs of the DAG on a small hand-made raw set (sphere sessions written here):
+outputs, caching, incremental reruns, failure isolation, exit codes."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from pipeline.kinematics import load_model
+from pipeline.run import run_pipeline
+from synthetic import perturbed, socket_configurations
+
+BALL = [0.0, 0.0, 0.15]
+SOCKETS = {"P1": [0.5, 0.0, 0.3], "P2": [0.5, 0.3, 0.3]}
+
+
+def write_session(raw, name, q, point, rep):
+    d = raw / name
+    d.mkdir(parents=True)
+    t = np.arange(len(q)) * 1e-3 + 12.5
+    header = "time," + ",".join(f"joint{i + 1}" for i in range(7))
+    np.savetxt(d / "joints.csv", np.column_stack([t, q]), delimiter=",", header=header, comments="", fmt="%.12f")
+    (d / "session.yaml").write_text(yaml.safe_dump({
+        "robot": "panda", "kind": "sphere", "point": point, "repetition": rep, "tool": BALL,
+        "joints": {"file": "joints.csv", "format": "csv"}}))
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory):
+    root = tmp_path_factory.mktemp("proj")
+    raw = root / "raw"
+    true = perturbed(load_model("panda").with_tool_points([BALL]), seed=3)
+    for p, c in SOCKETS.items():
+        for rep in (1, 2):
+            q = socket_configurations(true, np.array(c), 150, seed=hash((p, rep)) % 2**31)
+            write_session(raw, f"sph_{p}_r{rep}", q, p, rep)
+    D = float(np.linalg.norm(np.subtract(SOCKETS["P1"], SOCKETS["P2"])))
+    cfg = {"robot": "panda",
+           "datasets": {"P1": {"method": "closed_chain", "sessions": ["sph_P1_r1", "sph_P1_r2"], "repeat_by": "repetition"},
+                        "Pall": {"method": "closed_chain", "sessions": sorted(x.name for x in raw.iterdir()),
+                                 "distances": [{"points": ["P1", "P2"], "value": D}]}},
+           "validation": ["P1", "sph_P2_r2"]}
+    (root / "pipeline.yaml").write_text(yaml.safe_dump(cfg))
+    return root
+
+
+def run(root, **kw):
+    return run_pipeline(config=root / "pipeline.yaml", raw=root / "raw", processed=root / "processed",
+                        reports=root / "reports", **kw)
+
+
+def test_run_writes_models_results_and_reports(project, capsys):
+    assert run(project, scheduler="sync") == 0
+    rep = project / "reports"
+    for p in ("P1/model.yaml", "P1/model.urdf", "P1/rep1/model.yaml", "P1/rep2/model.yaml", "Pall/model.yaml",
+              "P1/report.md", "Pall/report.md", "summary.md", "P1/errors.png"):
+        assert (rep / p).exists(), p
+    summary = (rep / "summary.md").read_text()
+    assert "improved" in summary and "Validation on `P1`" in summary and "Table 4.4" in summary
+    import pandas as pd
+    stats = pd.read_parquet(project / "processed/results/summary.parquet")
+    pall = stats[(stats.dataset == "Pall") & (stats.validation == "sph_P2_r2")].iloc[0]
+    nom = stats[(stats.dataset == "nominal") & (stats.validation == "sph_P2_r2")].iloc[0]
+    assert pall["mean"] < 0.2 * nom["mean"] and pall["mean"] < 1e-5  # noise-free data: near exact
+    # the report's numbers are the results' numbers
+    assert f"{pall['mean'] * 1e3:.3f}" in summary
+
+
+def test_second_run_is_all_cached(project, capsys):
+    capsys.readouterr()
+    assert run(project, scheduler="threads") == 0
+    out = capsys.readouterr().out
+    assert "[    ran]" not in out and "[ cached]" in out
+
+
+def test_changed_session_reruns_only_downstream(project, capsys):
+    f = project / "raw/sph_P2_r1/joints.csv"
+    f.write_text(f.read_text() + "")  # same bytes: still cached
+    capsys.readouterr()
+    run(project)
+    assert "[    ran]" not in capsys.readouterr().out
+    lines = f.read_text().splitlines()
+    f.write_text("\n".join(lines[:-1]) + "\n")  # drop one sample
+    run(project)
+    ran = [l.split()[-1] for l in capsys.readouterr().out.splitlines() if "[    ran]" in l]
+    assert "session/sph_P2_r1/ingest" in ran and "dataset/Pall/identify" in ran
+    assert "dataset/P1/identify" not in ran and "session/sph_P1_r1/ingest" not in ran
+
+
+def test_broken_session_fails_its_datasets_only(project, tmp_path, capsys):
+    import shutil
+    root = tmp_path / "copy"
+    shutil.copytree(project, root, ignore=shutil.ignore_patterns("processed", "reports"))
+    (root / "raw/sph_P2_r1/joints.csv").write_text("time,joint1\n0,1\n")
+    code = run(root)
+    out = capsys.readouterr().out
+    assert code == 1
+    assert "failed" in out and "sph_P2_r1" in out
+    assert (root / "reports/P1/model.yaml").exists()          # the other dataset completed
+    assert not (root / "reports/Pall/model.yaml").exists()
+    summary = (root / "reports/summary.md").read_text()
+    assert "dataset/Pall/identify" in summary and "skipped" in summary
+
+
+def test_cli_run_exit_codes(project, tmp_path):
+    out = subprocess.run([sys.executable, "-m", "pipeline", "run", "--config", str(project / "pipeline.yaml"),
+                          "--raw", str(project / "raw"), "--processed", str(project / "processed"),
+                          "--reports", str(project / "reports"), "--quiet"], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("robot: panda\ndatasets: {P1: {method: closed_chain, sesions: [a]}}\n")
+    out = subprocess.run([sys.executable, "-m", "pipeline", "run", "--config", str(bad), "--raw", str(project / "raw")],
+                         capture_output=True, text=True)
+    assert out.returncode == 2 and "datasets.P1.sesions" in out.stderr
