@@ -192,13 +192,23 @@ class Distance(Strict):
 
 class DatasetSpec(Strict):
     method: Literal["geometric", "mocap", "closed_chain", "closed_chain_nominal_mean", "pso", "dualbase"]
-    sessions: list[str] = Field(min_length=1)
+    sessions: list[str] = Field(default_factory=list)
     repeat_by: Literal["repetition"] | None = None
     distances: list[Distance] = Field(default_factory=list)
     fix: list[str] = Field(default_factory=list)      # parameter names held at nominal
     loss: Literal["linear", "soft_l1", "huber", "cauchy"] = "linear"
     max_samples: int | None = Field(default=None, gt=0)
     description: str | None = None
+    dualbase_config: str | None = None   # method dualbase: its YAML (relative to this file)
+    table: str | None = None             # method dualbase: the measurement CSV (default: the YAML's)
+
+    @model_validator(mode="after")
+    def _sessions(self):
+        if self.method != "dualbase" and not self.sessions:
+            raise ValueError(f"method '{self.method}' needs at least one session in 'sessions'")
+        if self.method == "dualbase" and not self.dualbase_config:
+            raise ValueError("method 'dualbase' needs 'dualbase_config' (the dualbase YAML)")
+        return self
 
 
 class PipelineFile(Strict):

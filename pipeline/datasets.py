@@ -58,7 +58,7 @@ def mocap_static_windows(catalog, sessions: list[str]):
     """Averaged static windows of R/G sessions: q and tool points in the robot base."""
     qs, ps = [], []
     for s in sessions:
-        path = catalog.stage_file(s, "windows")
+        path = catalog.stage_file(s, "segment")
         if not path.exists():
             raise InputError(f"session '{s}' has no static windows (its mocap stages did not run)",
                              file=path, expected="a random/grid session with mocap")

@@ -7,7 +7,7 @@ from pipeline.dag import Context, Task
 from pipeline.errors import InputError
 from pipeline.stages import session as S
 
-MOCAP_STAGES = ("sync", "clean", "base", "windows")
+MOCAP_STAGES = ("sync", "clean", "base", "segment")
 
 
 def session_tasks(ctx: Context, session: str) -> tuple[dict[str, Task], str]:
