@@ -83,7 +83,7 @@ robot_log:              # robot clock: t_robot = offset + (1 + drift) * t_mocap
   offset_s: [2.0, 8.0]      # uniform; the robot clock runs ahead of the mocap clock
   drift_ppm: [10.0, 50.0]   # |drift| uniform, random sign
   start_lead_s: [0.3, 1.5]  # the log starts (and ends) this much before (after) the take
-  decimals: 9               # rad digits in joints.csv
+  decimals: 8               # rad digits in joints.csv
   formats: [csv]            # csv and/or mcap (ROS 2 bag folder joints_bag/, sensor_msgs/JointState);
                             # session.yaml names the first
   topic: /joint_states
@@ -95,14 +95,14 @@ circles:                # C-trajectory (session "circles")
   speed_fraction: 0.1       # of the joint's max speed during the sweep
   range_fraction: 0.9       # of the joint's range, centred on mid-range
   ramp_s: 1.0               # smooth speed ramps of the sweep
-  transfer_speed_fraction: 0.3    # moves to the start of a sweep and back home
-  pause_s: 1.0
+  transfer_speed_fraction: 0.5    # moves to the start of a sweep and back home
+  pause_s: 0.5
 
 random:                 # R-trajectory (session "rsa")
   enabled: true
   count: 80
-  speed_fraction: 0.5       # peak joint speed of the point-to-point moves
-  stop_s: 1.5               # static window at each configuration
+  speed_fraction: 0.6       # peak joint speed of the point-to-point moves
+  stop_s: 1.0               # static window at each configuration
   margin_fraction: 0.08     # of each range kept from the limits
   min_height: 0.10          # m, tool origin above the base plane
   min_radius: 0.30          # m, tool origin from the joint-1 axis
@@ -112,8 +112,8 @@ grid:                   # G-trajectory (session "grid"): 2 x 7 x 3 = 42 points, 
   x: [0.25, 0.45]
   y: [-0.6, -0.4, -0.2, 0.0, 0.2, 0.4, 0.6]
   z: [0.15, 0.45, 0.75]
-  speed_fraction: 0.4
-  stop_s: 1.5
+  speed_fraction: 0.5
+  stop_s: 1.0
 
 sphere:                 # sphere sessions sph_<P>_r<k>: ball in a socket, self-motion [3.18]
   enabled: true
@@ -139,7 +139,7 @@ presets:
     circles: {joints: [1, 4, 7], range_fraction: 0.5, speed_fraction: 0.3}
     random: {count: 4}
     grid: {limit: 4}
-    sphere: {repetitions: 1, duration_s: 30.0, speed_rad_s: 1.0}
+    sphere: {repetitions: 1, duration_s: 40.0, speed_rad_s: 1.0}
     mocap: {pre_roll_s: 0.5, post_roll_s: 0.5}
   exact:                # all noise off, more digits: files reproduce the truth to < 1e-9 m
     mocap:

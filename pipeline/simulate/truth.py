@@ -56,7 +56,7 @@ def write_parquet(path: Path, df: pd.DataFrame, units: dict[str, str]) -> Path:
     table = table.replace_schema_metadata({**(table.schema.metadata or {}),
                                            b"units": yaml.safe_dump(units).encode()})
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp)
+        pq.write_table(table, tmp, compression="zstd")
     return path
 
 
