@@ -151,7 +151,8 @@ def identify_dataset(ctx, task, *upstream):
                   "samples": int(len(idx)), "samples_available": int(n_all), "frame": frame,
                   "rank": res.identifiability.rank,
                   "condition_number": float(res.identifiability.condition_number),
-                  "rms_mm": res.rms * 1e3, "trusted": res.trusted, "warnings": res.warnings}
+                  "rms_mm": res.rms * 1e3, "trusted": res.trusted, "warnings": res.warnings,
+                  "tool_nominal": start.tool_points.tolist()}
         y, u = export_model(res.model, out_dir, std=std, source=source)
         tables.append(parameters_frame(name, label, res))
         models.append({"label": label, "model_yaml": str(y), "model_urdf": str(u), "frame": frame,

@@ -67,7 +67,8 @@ def identify_geometric_dataset(ctx, task, *upstream):
     trusted = diag.ok
     warn = [("untrusted: " if not trusted and i == 0 else "") + f"{k}: {v}" for i, (k, v) in enumerate(diag.flags.items())]
     source = {"dataset": name, "method": "geometric", "session": session, "trusted": trusted,
-              "warnings": warn, "degenerate_rows": list(diag.degenerate)}
+              "warnings": warn, "degenerate_rows": list(diag.degenerate), "frame": "base",
+              "tool_nominal": start.tool_points.tolist()}
     y, u = export_model(model, cat.report_dir(name), source=source)
     return {"dataset": name, "method": "geometric", "models": [{
         "label": "pooled", "model_yaml": str(y), "model_urdf": str(u), "frame": "base",

@@ -114,3 +114,20 @@ def test_cli_run_exit_codes(project, tmp_path):
     out = subprocess.run([sys.executable, "-m", "pipeline", "run", "--config", str(bad), "--raw", str(project / "raw")],
                          capture_output=True, text=True)
     assert out.returncode == 2 and "datasets.P1.sesions" in out.stderr
+
+
+def test_evaluate_and_check_commands(project):
+    args = ["--config", str(project / "pipeline.yaml"), "--raw", str(project / "raw"),
+            "--processed", str(project / "processed")]
+    out = subprocess.run([sys.executable, "-m", "pipeline", "evaluate", "--model",
+                          str(project / "reports/Pall/model.yaml"), "--on", "P1", *args], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "sph_P1_r1" in out.stdout and "sph_P1_r2" in out.stdout
+    nominal = subprocess.run([sys.executable, "-m", "pipeline", "evaluate", "--model", "panda", "--on", "sph_P1_r1",
+                              *args], capture_output=True, text=True)
+    mean = lambda text: float(next(l for l in text.splitlines() if l.startswith("sph_P1_r1")).split()[2])
+    assert mean(out.stdout) < 0.2 * mean(nominal.stdout)
+    chk = subprocess.run([sys.executable, "-m", "pipeline", "check", "sph_P1_r1", "--raw", str(project / "raw"),
+                          "--reports", str(project / "reports/check")], capture_output=True, text=True)
+    assert chk.returncode in (0, 1), chk.stderr
+    assert "Joint-range coverage" in chk.stdout and (project / "reports/check/sph_P1_r1_coverage.png").exists()

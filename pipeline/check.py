@@ -1,0 +1,132 @@
+"""``pipeline check <session>``: a recording report without identification — rate and
+duration, mocap visibility per marker, clock sync estimate and quality, joint-range coverage per
+joint (with a histogram PNG), warnings; exit code 0 (fine) or 1 (warnings)."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+import numpy as np
+
+from pipeline import catalog as C
+from pipeline.identify.validation import joint_coverage
+from pipeline.io.files import atomic_path, atomic_write_text
+from pipeline.stages.session import load_session, session_model
+
+DEFAULT_COVERAGE_THRESHOLD = 0.5   # fraction of each joint's range; see benchmarks/coverage.py
+MIN_VISIBILITY = 0.9
+
+
+def coverage_threshold(catalog) -> tuple[float, str]:
+    """The warning threshold measured by ``benchmarks/coverage.py`` when it has run, else the default."""
+    f = catalog.reports / "benchmarks" / "coverage.json"
+    try:
+        value = float(json.loads(f.read_text())["coverage_threshold_for_0_1mm"])
+        return value, f"measured by benchmarks/coverage.py ({f})"
+    except (OSError, KeyError, ValueError, TypeError):
+        return DEFAULT_COVERAGE_THRESHOLD, "default (run `make bench` to measure it)"
+
+
+def coverage_plot(names, hist, frac, path: Path, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(names)
+    fig, axes = plt.subplots(1, n, figsize=(1.9 * n, 2.6), sharey=True)
+    axes = np.atleast_1d(axes)
+    for ax, name, h, f in zip(axes, names, hist, frac):
+        ax.bar(np.linspace(0, 100, len(h), endpoint=False), h, width=100 / len(h), align="edge")
+        ax.set_title(f"{name}\n{100 * f:.0f}% covered", fontsize=8)
+        ax.set_xlabel("% of range", fontsize=7)
+        ax.tick_params(labelsize=7)
+    axes[0].set_ylabel("% of samples", fontsize=8)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=100)
+    plt.close(fig)
+
+
+def check_session(catalog, session: str, out_dir: Path) -> tuple[list[str], list[str]]:
+    """(report lines, warnings) for one raw session; writes the coverage PNG to ``out_dir``."""
+    from pipeline.io.joint_logs import read_joints
+    from pipeline.io.motive import read_mocap
+    from pipeline.io.static_table import read_static
+
+    spec = load_session(catalog, session)
+    model = session_model(spec)
+    d = catalog.session_dir(session)
+    lines = [f"# Recording check: {session}", "", f"- kind: {spec.kind}, robot: {model.name}"
+             + (f", point {spec.point}" if spec.point else "") + (f", repetition {spec.repetition}" if spec.repetition else "")]
+    warns: list[str] = []
+    if spec.kind == "static":
+        poses = read_static(spec.table, d, model.joint_names)
+        q, t = poses.q, None
+        lines.append(f"- static table: {len(q)} poses, {poses.points.shape[1]} points, frame {spec.table.frame}")
+    else:
+        log = read_joints(spec.joints, d, model.joint_names)
+        q, t = log.q, log.time
+        if t is not None and len(t) > 1:
+            dt = np.diff(t)
+            lines.append(f"- joint log: {len(t)} samples, {t[-1] - t[0]:.2f} s, {1 / np.median(dt):.1f} Hz "
+                         f"(gaps > 2× the period: {int(np.sum(dt > 2 * np.median(dt)))})")
+        else:
+            lines.append(f"- joint log: {len(q)} configurations")
+    if spec.mocap is not None:
+        take = read_mocap(spec.mocap, d)
+        rate = take.metadata.get("export_frame_rate")
+        lines.append(f"- mocap: {take.n_frames} frames, {take.time[-1] - take.time[0]:.2f} s, {rate} Hz, "
+                     f"units {take.metadata.get('length_units')}")
+        lines += ["", "| asset | visible |", "|---|---|"]
+        assets = {**{f"body {k}": v.position for k, v in take.rigid_bodies.items()},
+                  **{f"marker {k}": v for k, v in take.markers.items()}}
+        for name, xyz in assets.items():
+            vis = float(np.mean(np.isfinite(xyz).all(axis=1)))
+            lines.append(f"| {name} | {100 * vis:.1f} % |")
+            if vis < MIN_VISIBILITY:
+                warns.append(f"{name} visible in only {100 * vis:.1f} % of the frames")
+        if spec.mocap.tool_body and t is not None:
+            try:
+                from pipeline.stages import sync as S
+                clock = S.estimate_clock(t, q, take.time, take.rigid_bodies[spec.mocap.tool_body].position, model)
+                lines.append(f"- clock sync: offset {clock.offset:.4f} s, drift {clock.drift * 1e6:.1f} ppm, "
+                             f"quality {clock.quality:.3f}")
+                if not clock.ok:
+                    warns.append(f"clock sync quality is low ({clock.quality:.3f}): the motion may be too small")
+            except (ImportError, AttributeError, TypeError):
+                lines.append("- clock sync: not available in this version")
+    frac, hist = joint_coverage(q, model.q_min, model.q_max)
+    thr, why = coverage_threshold(catalog)
+    lines += ["", f"Joint-range coverage (warning below {100 * thr:.0f} %, {why}):", "",
+              "| joint | min | max | covered |", "|---|---|---|---|"]
+    for j, name in enumerate(model.joint_names):
+        lines.append(f"| {name} | {np.degrees(q[:, j].min()):.1f}° | {np.degrees(q[:, j].max()):.1f}° | {100 * frac[j]:.0f} % |")
+    if spec.kind in ("sphere", "random"):
+        poor = [model.joint_names[j] for j in range(model.n_joints) if frac[j] < thr]
+        if poor:
+            warns.append(f"poor joint coverage (< {100 * thr:.0f} % of the range): {', '.join(poor)}")
+    png = out_dir / f"{session}_coverage.png"
+    coverage_plot(model.joint_names, hist, frac, png, f"{session}: joint coverage")
+    lines += ["", f"![coverage]({png.name})", ""]
+    lines += ["## Warnings", ""] + ([f"- {w}" for w in warns] or ["- none"])
+    return lines, warns
+
+
+@click.command(name="check")
+@click.argument("sessions", nargs=-1, required=True)
+@click.option("--raw", type=click.Path(path_type=Path), default=None, help="Raw sessions folder (default raw/).")
+@click.option("--reports", type=click.Path(path_type=Path), default=None, help="Where the check reports go (default reports/check/).")
+def check_command(sessions, raw, reports):
+    """Check recordings without identifying anything; exit 1 when there are warnings."""
+    cat = C.Catalog.default(raw=raw, reports=reports if reports is None else Path(reports).parent)
+    out_dir = Path(reports) if reports else cat.reports / "check"
+    any_warn = False
+    for s in sessions:
+        lines, warns = check_session(cat, s, out_dir)
+        atomic_write_text(out_dir / f"{s}.md", "\n".join(lines) + "\n")
+        click.echo("\n".join(lines))
+        click.echo(f"(written to {out_dir / (s + '.md')})\n")
+        any_warn |= bool(warns)
+    raise SystemExit(1 if any_warn else 0)
