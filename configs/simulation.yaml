@@ -69,7 +69,7 @@ mocap:                  # OptiTrack (Motive CSV export, format 1.23)
   spike_magnitude: [0.002, 0.02]  # m
   swap_rate: 0.005          # label swaps per rigid body per second
   swap_duration_s: [0.05, 0.5]
-  unlabeled_probability: 0.3      # chance that a gap shows the marker as "Unlabeled NNNN"
+  unlabeled_probability: 0.2      # chance that a gap shows the marker as "Unlabeled NNNN"
   stray_markers: 2          # reflections per take (Unlabeled), random place near the robot
   stray_duration_s: [0.5, 5.0]
   pre_roll_s: 2.0           # robot static before the motion starts / after it ends
@@ -95,7 +95,7 @@ circles:                # C-trajectory (session "circles")
   speed_fraction: 0.1       # of the joint's max speed during the sweep
   range_fraction: 0.9       # of the joint's range, centred on mid-range
   ramp_s: 1.0               # smooth speed ramps of the sweep
-  transfer_speed_fraction: 0.5    # moves to the start of a sweep and back home
+  transfer_speed_fraction: 0.8    # moves to the start of a sweep and back home
   pause_s: 0.5
 
 random:                 # R-trajectory (session "rsa")

@@ -246,3 +246,17 @@ def test_rosbag_joint_log_round_trip(tmp_path):
     assert len(msgs) == 50 and list(msgs[0][1].name) == names
     np.testing.assert_array_equal(np.array([m.position for _, m in msgs]), q)
     assert msgs[3][0] == 3_003_000_000 and msgs[3][1].header.stamp.nanosec == 3_000_000
+
+
+def test_rerun_replaces_only_simulated_sessions(tmp_path):
+    cfg = load_simulation_config(CONFIG, ["small", "exact"])
+    only_grid = cfg.model_copy(update={k: getattr(cfg, k).model_copy(update={"enabled": False})
+                                       for k in ("sphere", "circles", "random")})
+    lab = tmp_path / "lab_take"
+    lab.mkdir(parents=True)
+    (lab / "session.yaml").write_text("robot: panda\nkind: static\ntable: {file: t.csv}\n")
+    (tmp_path / "old_sim").mkdir()
+    (tmp_path / "old_sim" / "session.yaml").write_text("# Simulated session 'old_sim'\nkind: circle\n")
+    simulate_all(only_grid, tmp_path)
+    assert sessions(tmp_path) == ["grid", "lab_take"]
+    assert sorted(load_truth(tmp_path).sessions) == ["grid"]

@@ -245,6 +245,8 @@ def load_simulation_config(path: str | Path, presets: list[str] | tuple[str, ...
     data = read_yaml(path)
     spec = parse(SimulationFile, data, path)        # the file itself must be valid
     merged = {k: v for k, v in data.items() if k != "presets"}
+    for name, override in spec.presets.items():     # every preset must be valid, used or not
+        parse(SimulationConfig, deep_merge(merged, override), f"{path} (preset '{name}')")
     for name in presets:
         if name not in spec.presets:
             raise InputError(f"unknown preset '{name}'", file=path, key="presets",

@@ -8,6 +8,7 @@ others are added or removed.
 """
 from __future__ import annotations
 
+import shutil
 import time
 import zlib
 from concurrent.futures import ProcessPoolExecutor
@@ -30,6 +31,7 @@ from pipeline.simulate.world import BASE_MARKERS, World, build_world, static_bas
 
 WORLD_STREAM = 0
 MOCAP_KINDS = {"circles": "circle", "rsa": "random", "grid": "grid"}
+SIMULATED_HEADER = "# Simulated session"     # first line of every session.yaml we write
 
 
 @dataclass(frozen=True)
@@ -103,7 +105,7 @@ def _clock_truth(clock: clocks.RobotClock) -> dict:
 
 def _write_session_yaml(folder: Path, data: dict, cfg: SimulationConfig, name: str) -> None:
     SessionFile.model_validate(data)                    # the contract, checked at the source
-    header = (f"# Simulated session '{name}' (pipeline simulate, seed {cfg.seed}).\n"
+    header = (f"{SIMULATED_HEADER} '{name}' (pipeline simulate, seed {cfg.seed}).\n"
               "# Ground truth in ../_truth/ (never read by the pipeline).\n")
     truth.write_yaml(folder / "session.yaml", data, header)
 
@@ -260,13 +262,29 @@ def _run_sphere(args):
     return simulate_sphere_sessions(*args)
 
 
+def clear_previous_simulation(raw: Path) -> list[str]:
+    """Remove what an earlier ``pipeline simulate`` wrote into ``raw`` (its ``_truth`` and the
+    session folders whose session.yaml carries the simulator's header), so truth and sessions
+    always belong to one run. Recordings of a lab are never touched. Returns the removed names."""
+    removed = []
+    for yml in sorted(raw.glob("*/session.yaml")):
+        with open(yml, encoding="utf-8") as fh:
+            if fh.readline().startswith(SIMULATED_HEADER):
+                shutil.rmtree(yml.parent)
+                removed.append(yml.parent.name)
+    shutil.rmtree(raw / truth.TRUTH_DIR, ignore_errors=True)
+    return removed
+
+
 def simulate_all(cfg: SimulationConfig, raw: str | Path,
                  progress: Callable[[SessionResult], None] | None = None) -> list[SessionResult]:
     """Write every configured session and the truth into ``raw``; ``progress`` is called
-    once per finished session. With ``cfg.workers > 1`` the jobs run in processes (the
-    outputs do not depend on it)."""
+    once per finished session. A previous simulation in ``raw`` is replaced
+    (:func:`clear_previous_simulation`). With ``cfg.workers > 1`` the jobs run in processes
+    (the outputs do not depend on it)."""
     raw = Path(raw)
     raw.mkdir(parents=True, exist_ok=True)
+    clear_previous_simulation(raw)
     write_world_truth(cfg, raw)
     specs = session_specs(cfg)
     jobs = [(_run_mocap, (cfg, raw, s, i)) for i, s in enumerate(specs) if s.kind != "sphere"]
