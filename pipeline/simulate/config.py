@@ -105,7 +105,7 @@ class Mocap(Strict):
     spike_magnitude: Range = (0.002, 0.02)          # m
     swap_rate: float = Field(0.005, ge=0)           # label swaps per rigid body per second
     swap_duration_s: Range = (0.05, 0.5)
-    unlabeled_probability: float = Field(0.5, ge=0, le=1)   # a gap shows the marker as Unlabeled
+    unlabeled_probability: float = Field(0.2, ge=0, le=1)   # a gap shows the marker as Unlabeled
     stray_markers: int = Field(2, ge=0)             # reflections (Unlabeled) per take
     stray_duration_s: Range = (0.5, 5.0)
     pre_roll_s: float = Field(2.0, ge=0)            # static time before / after the motion
@@ -125,7 +125,7 @@ class RobotLog(Strict):
     offset_s: Range = (2.0, 8.0)                    # s, uniform (robot clock ahead)
     drift_ppm: Range = (10.0, 50.0)                 # |drift| uniform, random sign
     start_lead_s: Range = (0.3, 1.5)                # log starts before the mocap take
-    decimals: int = Field(9, ge=3, le=17)           # rad digits in the CSV
+    decimals: int = Field(8, ge=3, le=17)           # rad digits in the CSV
     formats: list[Literal["csv", "mcap"]] = Field(default_factory=lambda: ["csv"], min_length=1)
     topic: str = "/joint_states"
 
@@ -142,8 +142,8 @@ class Circles(Strict):
     speed_fraction: float = Field(0.1, gt=0, le=1)
     range_fraction: float = Field(0.9, gt=0, le=1)  # of each joint's range, centred
     ramp_s: float = Field(1.0, gt=0)
-    transfer_speed_fraction: float = Field(0.3, gt=0, le=1)
-    pause_s: float = Field(1.0, ge=0)
+    transfer_speed_fraction: float = Field(0.8, gt=0, le=1)
+    pause_s: float = Field(0.5, ge=0)
 
 
 class Random(Strict):
@@ -151,8 +151,8 @@ class Random(Strict):
 
     enabled: bool = True
     count: int = Field(80, ge=1)
-    speed_fraction: float = Field(0.5, gt=0, le=1)
-    stop_s: float = Field(1.5, ge=0)
+    speed_fraction: float = Field(0.6, gt=0, le=1)
+    stop_s: float = Field(1.0, ge=0)
     margin_fraction: float = Field(0.08, ge=0, lt=0.5)   # of each range, kept from the limits
     min_height: float = Field(0.10, ge=-1)          # m, tool point above the base plane
     min_radius: float = Field(0.30, ge=0)           # m, tool point from the joint-1 axis
@@ -166,8 +166,8 @@ class Grid(Strict):
     y: list[float] = Field(min_length=1)
     z: list[float] = Field(min_length=1)
     limit: int | None = Field(None, ge=1)           # use only the first points (small runs)
-    speed_fraction: float = Field(0.4, gt=0, le=1)
-    stop_s: float = Field(1.5, ge=0)
+    speed_fraction: float = Field(0.5, gt=0, le=1)
+    stop_s: float = Field(1.0, ge=0)
 
 
 class Sphere(Strict):
@@ -179,7 +179,7 @@ class Sphere(Strict):
     duration_s: float = Field(60.0, gt=0)
     redraw_s: float = Field(2.0, gt=0)              # random joint velocity redrawn every …
     blend_s: float = Field(0.5, ge=0)               # smooth change between draws
-    speed_rad_s: float = Field(0.5, gt=0)           # largest joint speed of the self-motion
+    speed_rad_s: float = Field(0.7, gt=0)           # largest joint speed of the self-motion
     integration_rate: float = Field(200.0, gt=0)    # Hz; interpolated to the robot rate
     limit_margin_fraction: float = Field(0.08, ge=0, lt=0.5)
     socket_play_sigma: float = Field(3e-4, ge=0)    # m per axis, ball-in-socket play
