@@ -260,3 +260,11 @@ def test_rerun_replaces_only_simulated_sessions(tmp_path):
     simulate_all(only_grid, tmp_path)
     assert sessions(tmp_path) == ["grid", "lab_take"]
     assert sorted(load_truth(tmp_path).sessions) == ["grid"]
+
+
+def test_make_all_keeps_existing_recordings(tmp_path):
+    from pipeline.simulate.cli import simulate_default
+    (tmp_path / "lab_take").mkdir()
+    (tmp_path / "lab_take" / "session.yaml").write_text("robot: panda\nkind: static\ntable: {file: t.csv}\n")
+    assert simulate_default(tmp_path) is False
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lab_take"]

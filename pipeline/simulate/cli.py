@@ -29,7 +29,7 @@ def command(config_path, raw_dir, small, presets, seed, workers, pipeline_config
     Sessions: circles (C), rsa (R), grid (G) with an OptiTrack take and a robot log, and the
     sphere sessions sph_<P>_r<k> (robot log only). Deterministic for a given seed.
     """
-    from pipeline.simulate.sessions import pipeline_config_text, session_specs, simulate_all
+    from pipeline.simulate.sessions import pipeline_config_text
 
     names = (["small"] if small else []) + list(presets)
     cfg = load_simulation_config(config_path, names, seed)
@@ -39,7 +39,12 @@ def command(config_path, raw_dir, small, presets, seed, workers, pipeline_config
         atomic_write_text(pipeline_config, pipeline_config_text(cfg, str(config_path)))
         click.echo(f"wrote {pipeline_config}")
         return
-    raw = Path(raw_dir)
+    _simulate(cfg, Path(raw_dir), names)
+
+
+def _simulate(cfg, raw: Path, names=()) -> None:
+    from pipeline.simulate.sessions import session_specs, simulate_all
+
     specs = session_specs(cfg)
     label = f" (presets: {', '.join(names)})" if names else ""
     click.echo(f"simulating {len(specs)} sessions into {raw}/ (seed {cfg.seed}){label}")
@@ -55,3 +60,18 @@ def command(config_path, raw_dir, small, presets, seed, workers, pipeline_config
     total = sum(r.bytes for r in results)
     click.echo(f"done: {len(results)} sessions, {total / 1e6:.1f} MB in {time.perf_counter() - started:.1f} s; "
                f"ground truth in {raw / '_truth'}/")
+
+
+def simulate_default(raw: str | Path | None = None, config: str | Path | None = None) -> bool:
+    """What `make all` runs first: write the default recordings into ``raw/`` when it holds
+    no session yet (a folder with a session.yaml); returns whether it simulated."""
+    from pipeline import catalog
+
+    root = catalog.project_root()
+    raw = Path(raw) if raw is not None else root / "raw"
+    existing = sorted(p.parent.name for p in raw.glob("*/session.yaml"))
+    if existing:
+        click.echo(f"    {raw}/ holds {len(existing)} sessions - kept (make raw regenerates them)")
+        return False
+    _simulate(load_simulation_config(Path(config) if config else root / "configs" / "simulation.yaml"), raw)
+    return True
