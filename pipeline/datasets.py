@@ -19,7 +19,7 @@ from pipeline.kinematics.model import RobotModel
 from pipeline.stages.session import load_session, read_joints_table, read_static_table, session_model
 
 CLOSED_CHAIN = ("closed_chain", "closed_chain_nominal_mean", "pso")
-DEFAULT_MAX_SAMPLES = {"closed_chain": 3000, "closed_chain_nominal_mean": 3000, "pso": 400, "mocap": 5000}
+DEFAULT_MAX_SAMPLES = {"closed_chain": 1500, "closed_chain_nominal_mean": 1500, "pso": 400, "mocap": 5000}
 
 
 # --------------------------------------------------------------------------- data assembly

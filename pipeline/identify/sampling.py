@@ -6,7 +6,7 @@ import numpy as np
 
 
 def spread_samples(q: np.ndarray, m: int, scale: np.ndarray | None = None,
-                   groups: np.ndarray | None = None, rng: int | None = 0, oversample: int = 8) -> np.ndarray:
+                   groups: np.ndarray | None = None, rng: int | None = 0, oversample: int = 4) -> np.ndarray:
     """Indices of ``m`` samples chosen by farthest-point sampling in joint space.
 
     Joint coordinates are divided by ``scale`` (default: each joint's spread in the data) so
