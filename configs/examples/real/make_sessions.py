@@ -1,0 +1,513 @@
+"""Real recordings through ``pipeline run``, without copying them into the project.
+
+    python configs/examples/real/make_sessions.py --external ../shared/external \\
+        --raw /tmp/real/raw --configs /tmp/real/configs
+    python configs/examples/real/make_sessions.py --external ../shared/external \\
+        --raw /tmp/real/raw --configs /tmp/real/configs \\
+        --run --processed /tmp/real/processed --reports /tmp/real/reports
+
+Writes raw sessions (``session.yaml`` files that name the external files by a ``../`` path, see
+:func:`external_ref`), robot YAMLs and one pipeline config per robot unit for two public data sets
+(``../shared/external/README.md``, provenance in ``SOURCES.md``; details in ``docs/real_data.md``):
+
+1. **MUKCa sockets** (``mukca_sockets/panda_*/<placement>/hole_{0,1}.csv``): real Franka Panda
+   joint configurations with a ball on the flange seated in one of the two sockets (50 mm apart)
+   of a 3D-printed board; ``<placement>`` is where the board was put on the table ("tool position
+   on table" in the upstream recorder), ``panda_<k>`` the robot name given to the recorder. One
+   sphere session per (folder, placement, hole), socket id ``<folder>/<placement>/h<hole>``; per robot unit one
+   pipeline config ``mukca_<unit>.yaml`` with a ``closed_chain`` dataset per placement (its two
+   sockets and the 50 mm between them), one pooled over the placements of each folder, and every
+   placement as a validation set, so a model identified on one placement is scored on all the
+   others of the same robot. Robot: ``panda_upstream.urdf`` ``panda_link0`` → ``ball_link`` (the
+   nominal ball is the chain's tip).
+   ``panda_2_clean`` / ``panda_4_clean`` are byte-identical subsets of ``panda_2`` / ``panda_4``
+   (without the ``high`` / ``left`` placements) and are not duplicated; ``panda_3_bis`` is the same
+   robot as ``panda_3`` (another recording; "Panda 172.16.0.3" in the comments) and goes into the
+   ``panda_3`` config as extra validation sets.
+2. **FIGAROH TIAGo mocap** (``figaroh_tiago_mocap/*.csv``, roles from ``protocol.yaml``, sha256
+   checked): static pose tables (``kind: static``, ``frame: world``: the Qualisys ``base_frame``
+   body, fixed to the robot base, relation to ``base_link`` unknown) with the four hand-body points
+   as four tool points. The robot YAML carries the registration fitted on the training file only
+   (world→base 6 + four tool points 12, nominal joints), which is the identification's start and
+   the "nominal" (registration-only) baseline; datasets ``tiago_full`` (every identifiable DH
+   parameter) and ``tiago_offsets`` (joint offsets only, as figaroh's ``joint_offset`` level),
+   trained on the training file, validated on all four files.
+
+``--run`` also runs the pipeline on every config (``<processed>/<config>``, ``<reports>/<config>``)
+and writes ``<reports>/real_data.md`` with what the pipeline does not compute: the predicted
+hole-to-hole distance vs 50 mm per model and placement, per-model held-out summaries, every
+folder's pooled model on every folder's data, and the TIAGo errors with the identified world→base
+transform (no re-registration on the held-out files).
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parents[3]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+HOLE_DISTANCE = 0.050            # m, between the two sockets of the MUKCa board
+# Held at nominal for the ball-on-flange closed chain (a gauge choice, fixed before any fit):
+# - theta1: a rotation of the whole chain about the joint-1 axis moves every socket rigidly, which
+#   the free socket centres absorb exactly (the cost is invariant; only d1 is caught automatically);
+# - a7, alpha7, d7, theta7: the ball sits (within 0.1 mm) on the joint-7 axis, so the URDF's ball
+#   offset lives in a7/d7 and theta7 is the polar angle of an 0.09 mm offset; the tool point
+#   (x, y, z in frame 7) carries the ball instead (Cartesian, well conditioned);
+# - alpha6, theta6: with the ball on axis 7 the ball is a fixed 3-vector in frame 6, spanned by
+#   a6, d6 and tool_z; alpha6 and theta6 only add two near-null directions (relative singular
+#   values ~5e-5), along which the fit slides by tens of mm without changing any prediction.
+PANDA_FIX = ["theta1", "alpha6", "theta6", "a7", "alpha7", "d7", "theta7"]
+SKIP_FOLDERS = {"panda_2_clean": "panda_2", "panda_4_clean": "panda_4"}   # identical subsets
+UNIT_OF = {"panda_3_bis": "panda_3"}                                         # same robot unit
+TIAGO_JOINTS = ["torso_lift_joint"] + [f"arm_{i}_joint" for i in range(1, 8)]
+TIAGO_ROLE_TAG = {"training": "train", "validation": "val", "confirmation": "conf"}
+
+
+# --------------------------------------------------------------------------- helpers
+def dump(path: Path, data: dict, header: str = "") -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(header + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=110))
+    return path
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def external_ref(src: Path, session_dir: Path) -> str:
+    """How a session.yaml names an external file: a path relative to the session folder
+    (``../../…``). An absolute path is what we would write, but the ingest stage files every input
+    under ``raw/`` (``Path.relative_to(raw)`` for the source hashes) and fails on one outside it;
+    a ``../`` path is inside ``raw/`` lexically and reads the same file (nothing is copied)."""
+    return os.path.relpath(src.resolve(), session_dir.resolve())
+
+
+def n_columns(path: Path) -> int:
+    first = path.read_text().split("\n", 1)[0]
+    return len([f for f in first.replace(";", ",").split(",") if f.strip()])
+
+
+# --------------------------------------------------------------------------- MUKCa
+def mukca_placements(ext: Path) -> dict[str, list[str]]:
+    """Panda folders (7-column hole files) → their placements with both holes."""
+    root = ext / "mukca_sockets"
+    out: dict[str, list[str]] = {}
+    for folder in sorted(p for p in root.glob("panda*") if p.is_dir()):
+        if folder.name in SKIP_FOLDERS:
+            continue
+        pls = [pl.name for pl in sorted(folder.iterdir())
+               if (pl / "hole_0.csv").exists() and (pl / "hole_1.csv").exists()
+               and all(n_columns(pl / f"hole_{h}.csv") == 7 for h in (0, 1))]
+        if pls:
+            out[folder.name] = pls
+    return out
+
+
+def clean_placements(ext: Path, folder: str) -> list[str] | None:
+    """Placements kept in the upstream ``<folder>_clean`` copy (None when there is none)."""
+    clean = ext / "mukca_sockets" / f"{folder}_clean"
+    if not clean.is_dir():
+        return None
+    return sorted(pl.name for pl in clean.iterdir() if (pl / "hole_0.csv").exists())
+
+
+def unit_of(folder: str) -> str:
+    return UNIT_OF.get(folder, folder)
+
+
+def session_name(folder: str, placement: str, hole: int) -> str:
+    return f"mukca__{folder}__{placement}__h{hole}"
+
+
+def dataset_name(folder: str, placement: str) -> str:
+    return f"{folder}__{placement}"
+
+
+def _closed_chain(folder: str, pls: list[str], description: str) -> dict:
+    return {"method": "closed_chain", "description": description,
+            "sessions": [session_name(folder, pl, h) for pl in pls for h in (0, 1)],
+            "distances": [{"points": [f"{folder}/{pl}/h0", f"{folder}/{pl}/h1"], "value": HOLE_DISTANCE}
+                          for pl in pls],
+            "fix": list(PANDA_FIX)}
+
+
+def write_mukca(ext: Path, raw: Path, configs: Path, units: list[str] | None = None) -> list[Path]:
+    """Sessions, the robot YAML and one pipeline config per robot unit (``units``: only these)."""
+    ext = ext.resolve()
+    urdf = ext / "mukca_sockets" / "panda_upstream.urdf"
+    robot = dump(configs / "panda_mukca.yaml",
+                 {"robot": "panda_mukca",
+                  "description": "Franka Panda of the MUKCa data: panda_upstream.urdf, panda_link0 -> ball_link "
+                                 "(the nominal ball centre is the chain's tip, so the tool point is (0, 0, 0) "
+                                 "in the last DH frame)",
+                  "urdf": {"file": str(urdf), "base_link": "panda_link0", "tip_link": "ball_link"}},
+                 "# Generated by configs/examples/real/make_sessions.py (points at the external URDF).\n")
+    placements = {f: pls for f, pls in mukca_placements(ext).items() if units is None or unit_of(f) in units}
+    if units is not None and not placements:
+        raise SystemExit(f"no MUKCa Panda folder for units {units}")
+    by_unit: dict[str, list[str]] = {}
+    for folder, pls in placements.items():
+        by_unit.setdefault(unit_of(folder), []).append(folder)
+        for pl in pls:
+            for h in (0, 1):
+                src = ext / "mukca_sockets" / folder / pl / f"hole_{h}.csv"
+                dump(raw / session_name(folder, pl, h) / "session.yaml",
+                     {"robot": str(robot.resolve()), "kind": "sphere", "point": f"{folder}/{pl}/h{h}",
+                      "description": f"MUKCa {folder}, socket board at '{pl}', ball in hole {h} "
+                                     f"(external file, not copied)",
+                      "joints": {"file": external_ref(src, raw / session_name(folder, pl, h)),
+                                 "format": "configs"}})
+    written = []
+    for unit, folders in by_unit.items():
+        datasets, validation = {}, []
+        for folder in folders:
+            pls = placements[folder]
+            for pl in pls:
+                ds = dataset_name(folder, pl)
+                datasets[ds] = _closed_chain(folder, [pl], f"{folder}: identified on placement '{pl}' only")
+                validation.append(ds)
+            if len(pls) > 1:
+                datasets[f"{folder}__all"] = _closed_chain(folder, pls, f"{folder}: pooled over its {len(pls)} placements")
+            clean = clean_placements(ext, folder)
+            if clean and set(clean) != set(pls) and set(clean) <= set(pls):
+                datasets[f"{folder}__clean"] = _closed_chain(
+                    folder, [pl for pl in pls if pl in clean],
+                    f"{folder}: pooled over the placements upstream's {folder}_clean keeps "
+                    f"(without {', '.join(sorted(set(pls) - set(clean)))})")
+        written.append(dump(configs / f"mukca_{unit}.yaml",
+                            {"robot": str(robot.resolve()), "datasets": datasets, "validation": validation},
+                            f"# MUKCa robot unit {unit} ({', '.join(folders)}): every model on every placement.\n"
+                            "# Generated by configs/examples/real/make_sessions.py.\n"))
+    return written
+
+
+# --------------------------------------------------------------------------- TIAGo
+def tiago_files(ext: Path) -> list[tuple[str, str, Path]]:
+    """(role, session id, file) from protocol.yaml, each file's sha256 checked."""
+    d = ext / "figaroh_tiago_mocap"
+    proto = yaml.safe_load((d / "protocol.yaml").read_text())
+    out = []
+    for s in proto["sessions"]:
+        for fname, digest in s["files"].items():
+            f = d / fname
+            if sha256(f) != digest:
+                raise SystemExit(f"{f}: sha256 differs from protocol.yaml ({digest}); not the frozen file")
+            out.append((s["role"], s["id"], f))
+    return out
+
+
+def read_tiago(path: Path):
+    import pandas as pd
+    df = pd.read_csv(path)
+    q = df[TIAGO_JOINTS].to_numpy(float)
+    pts = df[[f"{a}{i}" for i in range(1, 5) for a in "xyz"]].to_numpy(float).reshape(len(df), 4, 3)
+    return q, pts
+
+
+def tiago_registration(model, q: np.ndarray, pts: np.ndarray, iterations: int = 300):
+    """Rough first fit, nominal joints: world→base transform and the four hand points in the last
+    DH frame. Start: rigid fit of the last-frame origins onto the centroids of the four points;
+    then alternate (points = mean of the measurements mapped into the last frame; transform =
+    rigid fit of the predicted onto the measured points); then least squares on both."""
+    from pipeline.geometry import fit_rigid_transform
+    from pipeline.identify.least_squares import Measurements, identify
+    from pipeline.kinematics.fk import fk_last
+
+    T = fk_last(model.replace(T_world_base=np.eye(4)), q)        # base → last frame
+    X, _ = fit_rigid_transform(T[:, :3, 3], pts.mean(axis=1))
+    for _ in range(iterations):
+        W = X @ T
+        local = np.einsum("nji,nkj->nki", W[:, :3, :3], pts - W[:, None, :3, 3])
+        tool = local.mean(axis=0)
+        pred = np.einsum("nij,kj->nki", T[:, :3, :3], tool) + T[:, None, :3, 3]
+        X, _ = fit_rigid_transform(pred.reshape(-1, 3), pts.reshape(-1, 3))
+    start = model.replace(T_world_base=X).with_tool_points(tool)
+    dh = [n for n in start.parameter_names() if not n.startswith(("tool", "base"))]
+    res = identify(start, Measurements(q, points=pts), fix=dh, identify_base=True)
+    return res.model, res.rms
+
+
+def write_tiago(ext: Path, raw: Path, configs: Path) -> Path:
+    from pipeline.kinematics.urdf import model_from_urdf
+
+    ext = ext.resolve()
+    urdf = ext / "figaroh_tiago_mocap" / "tiago_upstream.urdf"
+    files = tiago_files(ext)
+    train = [f for role, _, f in files if role == "training"]
+    if len(train) != 1:
+        raise SystemExit(f"protocol.yaml names {len(train)} training files, expected 1")
+    nominal = model_from_urdf(urdf, "base_link", "arm_7_link")
+    q, pts = read_tiago(train[0])
+    reg, rms = tiago_registration(nominal, q, pts)
+    robot = dump(configs / "tiago_mocap.yaml",
+                 {"robot": "tiago_mocap",
+                  "description": "TIAGo arm of the FIGAROH mocap data: tiago_upstream.urdf base_link -> arm_7_link "
+                                 "(torso prismatic + 7 revolute), nominal joints; T_world_base (Qualisys base_frame "
+                                 "body -> DH frame 0) and the four hand-body points BL, BR, TR, TL (last DH frame) "
+                                 f"fitted on the training file only (registration only, RMS {rms * 1e3:.2f} mm)",
+                  "urdf": {"file": str(urdf), "base_link": "base_link", "tip_link": "arm_7_link"},
+                  "tool_points": [[round(float(v), 6) for v in p] for p in reg.tool_points],
+                  "T_world_base": [[round(float(v), 9) for v in r] for r in reg.T_world_base]},
+                 "# Generated by configs/examples/real/make_sessions.py (registration fitted on the training file).\n")
+    sessions = []
+    for role, sid, f in files:
+        name = f"tiago__{TIAGO_ROLE_TAG.get(role, role)}_{sid}"
+        sessions.append(name)
+        dump(raw / name / "session.yaml",
+             {"robot": str(robot.resolve()), "kind": "static",
+              "description": f"FIGAROH TIAGo Qualisys static postures, session {sid}, protocol role '{role}' "
+                             "(external file, not copied)",
+              "table": {"file": external_ref(f, raw / name), "frame": "world", "joint_columns": TIAGO_JOINTS,
+                        "units": "m"}})
+    train_session = sessions[[r for r, _, _ in files].index("training")]
+    names = nominal.parameter_names()
+    # joint offsets only: every a, alpha, d held at nominal except d1 (the torso's offset), and
+    # theta1 (the prismatic torso's constant rotation, not an offset)
+    offsets_fix = [n for n in names if n.startswith(("a", "d")) and n != "d1"] + ["theta1"]
+    cfg = {"robot": str(robot.resolve()),
+           "datasets": {
+               "tiago_full": {"method": "mocap", "sessions": [train_session],
+                              "description": "every identifiable DH parameter + world→base + 4 tool points, "
+                                             "training file only"},
+               "tiago_offsets": {"method": "mocap", "sessions": [train_session], "fix": offsets_fix,
+                                 "description": "joint offsets only (theta of the revolute joints, d of the torso) "
+                                                "+ world→base + 4 tool points (figaroh joint_offset level)"}},
+           "validation": sessions}
+    return dump(configs / "tiago.yaml", cfg,
+                "# FIGAROH TIAGo mocap, held-out protocol v1 roles. Generated by make_sessions.py.\n")
+
+
+# --------------------------------------------------------------------------- evaluation extras
+def hole_distances(raw: Path, reports: Path, config: Path) -> list[dict]:
+    """Per model (pooled) × placement: predicted centre of each hole (mean of the model's ball
+    positions), their distance vs 50 mm, and the mean spread around the centres."""
+    from pipeline.config import PipelineFile, SessionFile, load_yaml
+    from pipeline.io.joint_logs import read_joints
+    from pipeline.kinematics import load_model, tool_points
+
+    cfg = load_yaml(PipelineFile, config)
+    robot = load_model(cfg.robot)
+    models = {"nominal": robot}
+    for ds in cfg.datasets:
+        y = reports / ds / "model.yaml"
+        if y.exists():
+            models[ds] = load_model(y)
+    q_of = {}
+    for entry in cfg.validation:
+        qs = []
+        for s in cfg.datasets[entry].sessions:
+            spec = load_yaml(SessionFile, raw / s / "session.yaml")
+            qs.append(read_joints(spec.joints, raw / s, robot.joint_names).q)
+        q_of[entry] = qs
+    rows = []
+    for label, m in models.items():
+        for entry, qs in q_of.items():
+            p = [tool_points(m, q).reshape(len(q), -1, 3)[:, 0] for q in qs]
+            c = [x.mean(axis=0) for x in p]
+            spread = np.concatenate([np.linalg.norm(x - cc, axis=1) for x, cc in zip(p, c)])
+            rows.append({"model": label, "validation": entry, "distance_mm": float(np.linalg.norm(c[0] - c[1]) * 1e3),
+                         "spread_mean_mm": float(spread.mean() * 1e3), "spread_max_mm": float(spread.max() * 1e3)})
+    return rows
+
+
+def tiago_no_realign(raw: Path, reports: Path, config: Path) -> list[dict]:
+    """TIAGo errors with the model's own world→base transform (all four files share the Qualisys
+    base_frame body, so no re-registration is needed or allowed by the held-out protocol)."""
+    from pipeline.config import PipelineFile, SessionFile, load_yaml
+    from pipeline.identify.validation import mocap_errors
+    from pipeline.io.static_table import read_static
+    from pipeline.kinematics import load_model
+
+    cfg = load_yaml(PipelineFile, config)
+    models = {"registration only (nominal)": load_model(cfg.robot)}
+    for ds in cfg.datasets:
+        y = reports / ds / "model.yaml"
+        if y.exists():
+            models[ds] = load_model(y)
+    rows = []
+    for s in cfg.validation:
+        spec = load_yaml(SessionFile, raw / s / "session.yaml")
+        for label, m in models.items():
+            poses = read_static(spec.table, raw / s, m.joint_names)
+            for align in (False, True):
+                e = mocap_errors(m, poses.q, poses.points, align=align)
+                rows.append({"model": label, "validation": s, "realigned": align, "n": int(e.size),
+                             "mean_mm": float(np.nanmean(e) * 1e3), "rms_mm": float(np.sqrt(np.nanmean(e ** 2)) * 1e3),
+                             "max_mm": float(np.nanmax(e) * 1e3),
+                             "bl_rms_mm": float(np.sqrt(np.nanmean(e[:, 0] ** 2)) * 1e3)})
+    return rows
+
+
+def _where(session: str) -> tuple[str, str]:
+    """(folder, placement) of a MUKCa session name."""
+    _, folder, placement, _ = session.split("__")
+    return folder, placement
+
+
+def mukca_summary(rows: list[dict], config: Path) -> list[dict]:
+    """Per identified model: consistency (mean spread of the predicted ball positions around each
+    socket's centre) and hole-to-hole distance error, in-sample (its training placements),
+    held out on the other placements of the same folder, and on the unit's other folder (if any),
+    with the nominal model on the same held-out placements."""
+    from pipeline.config import PipelineFile, load_yaml
+
+    cfg = load_yaml(PipelineFile, config)
+    place = {v: _where(cfg.datasets[v].sessions[0]) for v in cfg.validation}
+    by = {(r["model"], r["validation"]): r for r in rows}
+    out = []
+    for ds, spec in cfg.datasets.items():
+        if (ds, cfg.validation[0]) not in by:
+            continue
+        trained = {_where(s) for s in spec.sessions}
+        folder = next(iter(trained))[0]
+        groups = {"in": [v for v in cfg.validation if place[v] in trained],
+                  "held": [v for v in cfg.validation if place[v][0] == folder and place[v] not in trained],
+                  "other": [v for v in cfg.validation if place[v][0] != folder]}
+
+        def stat(model, vs, key="spread_mean_mm"):
+            vals = [by[(model, v)][key] for v in vs]
+            return float(np.mean(vals)) if vals else float("nan"), float(np.max(vals)) if vals else float("nan")
+
+        def ddist(model, vs):
+            return max((abs(by[(model, v)]["distance_mm"] - HOLE_DISTANCE * 1e3) for v in vs), default=float("nan"))
+
+        out.append({"model": ds, "placements": len(trained),
+                    "in_sample_mm": stat(ds, groups["in"])[0],
+                    "held_out_n": len(groups["held"]),
+                    "held_out_mm": stat(ds, groups["held"])[0], "held_out_worst_mm": stat(ds, groups["held"])[1],
+                    "nominal_held_out_mm": stat("nominal", groups["held"])[0],
+                    "held_out_dd_max_mm": ddist(ds, groups["held"]),
+                    "nominal_held_out_dd_max_mm": ddist("nominal", groups["held"]),
+                    "other_folder_mm": stat(ds, groups["other"])[0],
+                    "nominal_other_folder_mm": stat("nominal", groups["other"])[0]})
+    return out
+
+
+def cross_matrix(ext: Path, reports: Path, configs: Path) -> list[dict]:
+    """Each folder's pooled model (its only model when it has one placement) on every folder's
+    data: mean spread (mm) over all its placements — which folders behave as one robot."""
+    from pipeline.kinematics import load_model, tool_points
+
+    placements = mukca_placements(ext.resolve())
+    models = {"nominal": load_model(configs / "panda_mukca.yaml")}
+    for folder, pls in placements.items():
+        d = reports / f"mukca_{unit_of(folder)}" / (f"{folder}__all" if len(pls) > 1 else dataset_name(folder, pls[0]))
+        if (d / "model.yaml").exists():
+            models[folder] = load_model(d / "model.yaml")
+    qs = {f: [np.loadtxt(ext / "mukca_sockets" / f / pl / f"hole_{h}.csv", delimiter=",", ndmin=2)
+              for pl in pls for h in (0, 1)] for f, pls in placements.items()}
+    rows = []
+    for label, m in models.items():
+        row = {"model": label}
+        for f, q_list in qs.items():
+            e = []
+            for q in q_list:
+                p = tool_points(m, q).reshape(len(q), -1, 3)[:, 0]
+                e.append(np.linalg.norm(p - p.mean(axis=0), axis=1))
+            row[f] = float(np.concatenate(e).mean() * 1e3)
+        rows.append(row)
+    return rows
+
+
+def md(rows: list[dict], cols: list[str]) -> list[str]:
+    out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        out.append("| " + " | ".join(f"{r[c]:.3f}" if isinstance(r[c], float) else str(r[c]) for c in cols) + " |")
+    return out
+
+
+MUKCA_SUMMARY_COLS = ["model", "placements", "in_sample_mm", "held_out_n", "held_out_mm", "held_out_worst_mm",
+                      "nominal_held_out_mm", "held_out_dd_max_mm", "nominal_held_out_dd_max_mm",
+                      "other_folder_mm", "nominal_other_folder_mm"]
+
+
+def run_all(raw: Path, configs: list[Path], processed: Path, reports: Path, scheduler: str = "sync",
+            external: Path | None = None) -> dict:
+    """``pipeline run`` on every config, then the extra tables (``<reports>/real_data.md``)."""
+    from pipeline.run import run_pipeline
+
+    codes, extras, summaries = {}, {}, {}
+    lines = ["# Real data: extra tables (make_sessions.py --run)", "",
+             "MUKCa: `spread` = mean distance of the predicted ball positions from their socket's centre "
+             "(the pipeline's closed-chain validation error); `dd` = |predicted hole-to-hole distance − 50 mm|; "
+             "`held_out` = the other placements of the same folder, `other_folder` = the unit's other folder.", ""]
+    for c in configs:
+        name = c.stem
+        codes[name] = run_pipeline(config=c, raw=raw, processed=processed / name, reports=reports / name,
+                                   scheduler=scheduler, verbose=False)
+        if name.startswith("mukca_"):
+            rows = hole_distances(raw, reports / name, c)
+            extras[name] = rows
+            summaries[name] = mukca_summary(rows, c)
+            lines += [f"## {name}", "", "Per model (mm):", ""]
+            lines += md(summaries[name], MUKCA_SUMMARY_COLS) + ["", "Per model and placement (mm):", ""]
+            lines += md(rows, ["model", "validation", "distance_mm", "spread_mean_mm", "spread_max_mm"]) + [""]
+        elif name == "tiago":
+            rows = tiago_no_realign(raw, reports / name, c)
+            extras[name] = rows
+            lines += ["## tiago: position errors of the four hand points (mm)", "",
+                      "`realigned: False` uses the model's own world→base transform (identified on training); "
+                      "`True` re-fits a rigid transform on each validation file first (what `pipeline run` does "
+                      "for `frame: world` tables). `bl_rms_mm`: RMS of point 1 (BL) only, figaroh's metric.", ""]
+            lines += md(rows, ["model", "validation", "realigned", "n", "mean_mm", "rms_mm", "max_mm", "bl_rms_mm"]) + [""]
+    cross = []
+    if external is not None and sum(c.stem.startswith("mukca_") for c in configs) > 1:
+        cross = cross_matrix(external, reports, configs[0].parent)
+        lines += ["## MUKCa: every folder's pooled model on every folder's data (mean spread, mm)", "",
+                  "Rows: model (pooled over the folder's placements); columns: data.", ""]
+        lines += md(cross, list(cross[0])) + [""]
+    reports.mkdir(parents=True, exist_ok=True)
+    (reports / "real_data.md").write_text("\n".join(lines) + "\n")
+    out = {"exit_codes": codes, "mukca_summary": summaries, "cross_matrix": cross, "extras": extras}
+    (reports / "real_data.json").write_text(json.dumps(out, indent=1))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--external", type=Path, default=ROOT.parent / "shared" / "external")
+    ap.add_argument("--raw", type=Path, required=True, help="where the session folders go")
+    ap.add_argument("--configs", type=Path, required=True, help="where robot YAMLs and pipeline configs go")
+    ap.add_argument("--only", choices=["mukca", "tiago"], default=None)
+    ap.add_argument("--units", default=None, help="MUKCa robot units to write, comma separated (default: all)")
+    ap.add_argument("--run", action="store_true", help="also run the pipeline on every config written")
+    ap.add_argument("--processed", type=Path, default=None)
+    ap.add_argument("--reports", type=Path, default=None)
+    ap.add_argument("--scheduler", default="sync")
+    a = ap.parse_args(argv)
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(1)
+    if not (a.external / "mukca_sockets").is_dir() and not (a.external / "figaroh_tiago_mocap").is_dir():
+        ap.error(f"no external data under {a.external}")
+    raw, configs = a.raw.resolve(), a.configs.resolve()
+    written = []
+    if a.only in (None, "mukca"):
+        written += write_mukca(a.external, raw, configs, a.units.split(",") if a.units else None)
+    if a.only in (None, "tiago"):
+        written.append(write_tiago(a.external, raw, configs))
+    for p in written:
+        print(f"wrote {p}")
+    print(f"sessions in {raw}")
+    if a.run:
+        if a.processed is None or a.reports is None:
+            ap.error("--run needs --processed and --reports")
+        out = run_all(raw, written, a.processed.resolve(), a.reports.resolve(), a.scheduler, a.external)
+        print(json.dumps(out["exit_codes"]))
+        print(f"extra tables: {a.reports.resolve() / 'real_data.md'}")
+        return max(out["exit_codes"].values(), default=0)
+    for p in written:
+        print(f"  pipeline run --config {p} --raw {raw} --processed <P>/{p.stem} --reports <Q>/{p.stem}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,190 @@
+"""The real recordings of ../shared/external through `pipeline run` (docs/real_data.md):
+MUKCa Panda sockets (closed chain, robot unit panda_3 with panda_3_bis) and the FIGAROH TIAGo
+mocap postures (static tables in a world frame). Sessions are written by
+configs/examples/real/make_sessions.py into tmp_path; nothing is copied. ~15 s."""
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+EXTERNAL = ROOT.parent / "shared" / "external"
+SCRIPT = ROOT / "configs" / "examples" / "real" / "make_sessions.py"
+
+
+def load_script():
+    spec = importlib.util.spec_from_file_location("make_sessions", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def real(tmp_path_factory):
+    if not (EXTERNAL / "mukca_sockets").is_dir() or not (EXTERNAL / "figaroh_tiago_mocap").is_dir():
+        pytest.skip(f"real recordings not found at {EXTERNAL} (mukca_sockets/, figaroh_tiago_mocap/)")
+    ms = load_script()
+    root = tmp_path_factory.mktemp("real")
+    code = ms.main(["--external", str(EXTERNAL), "--raw", str(root / "raw"), "--configs", str(root / "configs"),
+                    "--units", "panda_3", "--run", "--processed", str(root / "processed"),
+                    "--reports", str(root / "reports"), "--scheduler", "sync"])
+    out = json.loads((root / "reports" / "real_data.json").read_text())
+    return {"ms": ms, "root": root, "code": code, "out": out}
+
+
+def summary(real, config):
+    return pd.read_parquet(real["root"] / "processed" / config / "results" / "summary.parquet")
+
+
+def cell(df, dataset, validation, col="mean"):
+    return float(df[(df.dataset == dataset) & (df.validation == validation)][col].iloc[0])
+
+
+# --------------------------------------------------------------------------- both
+def test_runs_end_to_end_and_exports_every_model(real):
+    assert real["code"] == 0
+    assert real["out"]["exit_codes"] == {"mukca_panda_3": 0, "tiago": 0}
+    for name in ("mukca_panda_3", "tiago"):
+        cfg = yaml.safe_load((real["root"] / "configs" / f"{name}.yaml").read_text())
+        for ds in cfg["datasets"]:
+            d = real["root"] / "reports" / name / ds
+            assert (d / "model.yaml").exists() and (d / "model.urdf").exists() and (d / "report.md").exists(), ds
+        assert (real["root"] / "reports" / name / "summary.md").exists()
+
+
+def test_sessions_point_at_the_external_files_without_copies(real):
+    raw = real["root"] / "raw"
+    sessions = sorted(p for p in raw.iterdir() if p.is_dir())
+    assert len(sessions) == 2 * 9 + 4          # panda_3 (6) + panda_3_bis (3) placements × 2 holes; 4 TIAGo files
+    for s in sessions:
+        assert [p.name for p in s.iterdir()] == ["session.yaml"]          # nothing copied
+        spec = yaml.safe_load((s / "session.yaml").read_text())
+        src = (spec.get("joints") or spec.get("table"))["file"]
+        target = (s / src).resolve()
+        assert target.is_file() and EXTERNAL.resolve() in target.parents, src
+
+
+# --------------------------------------------------------------------------- MUKCa
+def test_mukca_one_placement_makes_fk_consistent_on_the_others(real):
+    """The issue's check: a model identified on one socket-board placement makes the predicted
+    ball positions coincide on every other placement of the same robot."""
+    df = summary(real, "mukca_panda_3")
+    cfg = yaml.safe_load((real["root"] / "configs" / "mukca_panda_3.yaml").read_text())
+    own = [v for v in cfg["validation"] if v.startswith("panda_3__")]
+    assert len(own) == 6
+    for train in own:
+        for val in own:
+            nominal, model = cell(df, "nominal", val), cell(df, train, val)
+            assert nominal > 2.5e-3                                   # nominal: 2.8–3.6 mm spread
+            if val == train:
+                assert model < 0.2e-3                                  # in-sample 0.15–0.19 mm
+            else:
+                assert model < 0.3e-3 and model < nominal / 10, (train, val)   # held out: 0.18–0.27 mm
+    # the same numbers as the script's own evaluation (same definition of the spread)
+    rows = {(r["model"], r["validation"]): r for r in real["out"]["extras"]["mukca_panda_3"]}
+    for (model, val), r in rows.items():
+        assert r["spread_mean_mm"] == pytest.approx(cell(df, model, val) * 1e3, abs=1e-9)
+
+
+def test_mukca_hole_to_hole_distance_is_50_mm_on_held_out_placements(real):
+    rows = real["out"]["extras"]["mukca_panda_3"]
+    nominal = [abs(r["distance_mm"] - 50) for r in rows if r["model"] == "nominal"]
+    assert max(nominal) > 1.5                                          # nominal: up to 1.77 mm off
+    for r in rows:
+        if r["model"] != "nominal" and r["model"].startswith("panda_3__") and r["validation"].startswith("panda_3__"):
+            assert abs(r["distance_mm"] - 50) < 0.3, r                 # measured: ≤ 0.14 mm
+            if r["model"] == r["validation"]:
+                assert abs(r["distance_mm"] - 50) < 0.01               # the known distance of the fit
+
+
+def test_mukca_model_transfers_to_another_recording_of_the_same_robot(real):
+    """panda_3_bis is the same robot (Panda 172.16.0.3) recorded on another occasion."""
+    summ = {r["model"]: r for r in real["out"]["mukca_summary"]["mukca_panda_3"]}
+    for m in ("panda_3__all", "panda_3__frontcenter", "panda_3_bis__all"):
+        assert summ[m]["other_folder_mm"] < 0.5 and summ[m]["nominal_other_folder_mm"] > 2.5, summ[m]
+
+
+def test_mukca_identifiability(real):
+    ms = real["ms"]
+    model = yaml.safe_load((real["root"] / "reports/mukca_panda_3/panda_3__frontcenter/model.yaml").read_text())
+    assert model["source"]["rank"] == 23 and model["source"]["condition_number"] < 100
+    assert model["source"]["trusted"] and not model["source"]["warnings"]
+    p = pd.read_parquet(real["root"] / "processed/mukca_panda_3/results/panda_3__frontcenter_parameters.parquet")
+    fixed = set(p[p.status == "fixed"].parameter)
+    assert fixed == set(ms.PANDA_FIX) | {"d1"} | {f"base_{k}" for k in ("tx", "ty", "tz", "rx", "ry", "rz")}
+    assert "socket" in p.set_index("parameter").loc["d1", "reason"]
+
+
+def test_mukca_calibration_is_robot_specific(real):
+    """Negative control: the panda_3 model on another robot's data (panda_2) stays millimetres
+    off (it removes only the error these Panda setups share), >10× worse than on panda_3 itself."""
+    from pipeline.kinematics import load_model, tool_points
+
+    m = load_model(real["root"] / "reports/mukca_panda_3/panda_3__all/model.yaml")
+    nominal = load_model(real["root"] / "configs/panda_mukca.yaml")
+
+    def spread(model, folder, placement):
+        e = []
+        for h in (0, 1):
+            q = np.loadtxt(EXTERNAL / f"mukca_sockets/{folder}/{placement}/hole_{h}.csv", delimiter=",")
+            p = tool_points(model, q)
+            e.append(np.linalg.norm(p - p.mean(axis=0), axis=1))
+        return np.concatenate(e).mean()
+
+    own = spread(m, "panda_3_bis", "front")                          # 0.37 mm
+    other = spread(m, "panda_2", "front_center")                     # 5.3 mm (nominal 8.3 mm)
+    assert own < 0.5e-3 and other > 3e-3 and other > 10 * own and spread(nominal, "panda_2", "front_center") > other
+
+
+# --------------------------------------------------------------------------- TIAGo
+HELD_OUT = ("tiago__val_2021-11-26-1105", "tiago__conf_2021-11-30-1403", "tiago__conf_2021-11-30-1504")
+
+
+def test_tiago_identified_model_beats_registration_only_on_held_out_files(real):
+    df = summary(real, "tiago")
+    train = "tiago__train_2021-11-30-1544"
+    assert cell(df, "tiago_full", train, "rms") < 2.4e-3 < cell(df, "nominal", train, "rms")   # 2.20 vs 3.96 mm
+    for s in HELD_OUT:
+        nom, full, off = (cell(df, d, s) for d in ("nominal", "tiago_full", "tiago_offsets"))
+        assert full < 0.7 * nom and full < off < nom, (s, nom, off, full)
+
+
+def test_tiago_without_reregistration(real):
+    """The four files share the Qualisys base_frame body: with the world→base transform
+    identified on training (no re-fit on the held-out file) the identified models still win,
+    and re-registering on the held-out file (what the pipeline does) flatters every model."""
+    rows = real["out"]["extras"]["tiago"]
+    r = {(x["model"], x["validation"], x["realigned"]): x for x in rows}
+    for s in HELD_OUT:
+        nom = r[("registration only (nominal)", s, False)]
+        full, off = r[("tiago_full", s, False)], r[("tiago_offsets", s, False)]
+        assert full["rms_mm"] < off["rms_mm"] < nom["rms_mm"]
+        assert full["bl_rms_mm"] < 4.0 and nom["bl_rms_mm"] > 3.9
+        for m in ("registration only (nominal)", "tiago_full", "tiago_offsets"):
+            assert r[(m, s, True)]["rms_mm"] <= r[(m, s, False)]["rms_mm"] + 1e-9
+
+
+def test_tiago_joint_offsets_find_the_arm_5_offset(real):
+    """figaroh's reference fit (joint_offset level) finds arm_5 at −49.8 ± 10.1 mrad; arm_5 is
+    DH joint 6 here (joint 1 is the torso)."""
+    p = pd.read_parquet(real["root"] / "processed/tiago/results/tiago_offsets_parameters.parquet").set_index("parameter")
+    assert -0.060 < p.loc["theta6", "delta"] < -0.040
+    assert p.loc["theta6", "std"] < 0.01
+    assert set(p[p.status == "identified"].index) >= {"d1", "theta6", "base_rx", "base_ry"}
+
+
+def test_tiago_protocol_hashes_are_checked(real, tmp_path):
+    files = real["ms"].tiago_files(EXTERNAL)
+    assert [r for r, _, _ in files].count("training") == 1 and len(files) == 4
+    fake = tmp_path / "figaroh_tiago_mocap"
+    fake.mkdir()
+    proto = yaml.safe_load((EXTERNAL / "figaroh_tiago_mocap/protocol.yaml").read_text())
+    fname = next(iter(proto["sessions"][0]["files"]))
+    (fake / "protocol.yaml").write_text(yaml.safe_dump(proto))
+    (fake / fname).write_text("x1,y1,z1\n0,0,0\n")
+    with pytest.raises(SystemExit, match="sha256"):
+        real["ms"].tiago_files(tmp_path)
