@@ -195,7 +195,9 @@ class DatasetSpec(Strict):
     sessions: list[str] = Field(default_factory=list)
     repeat_by: Literal["repetition"] | None = None
     distances: list[Distance] = Field(default_factory=list)
-    fix: list[str] = Field(default_factory=list)      # parameter names held at nominal
+    fix: list[str] | dict[str, str] = Field(default_factory=list)  # held at nominal (optionally name: reason)
+    rtol: float = Field(default=1e-4, gt=0, lt=1)    # relative pivot below which a parameter is not identified
+    validation_align: Literal["auto", "never", "always"] = "auto"  # re-register validation data (6 dof)?
     loss: Literal["linear", "soft_l1", "huber", "cauchy"] = "linear"
     max_samples: int | None = Field(default=None, gt=0)
     description: str | None = None

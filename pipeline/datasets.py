@@ -80,7 +80,8 @@ def start_model(catalog, ctx_robot: str, sessions: list[str]) -> RobotModel:
 
 # --------------------------------------------------------------------------- identification
 def _run_method(method: str, start: RobotModel, meas: Measurements, spec, identify_base: bool):
-    kw = {"fix": tuple(spec.fix), "identify_base": identify_base}
+    kw = {"fix": spec.fix if isinstance(spec.fix, dict) else tuple(spec.fix), "identify_base": identify_base,
+          "rtol": spec.rtol}
     if method == "closed_chain":
         return identify(start, meas, loss=spec.loss, **kw)
     if method == "closed_chain_nominal_mean":
@@ -163,7 +164,7 @@ def identify_dataset(ctx, task, *upstream):
                        "sockets": None if res.sockets is None else np.asarray(res.sockets).tolist(),
                        "socket_names": list(res.socket_names),
                        "correlation": np.asarray(res.correlation).tolist(), "free": res.free,
-                       "tool_nominal": start.tool_points.tolist()})
+                       "tool_nominal": start.tool_points.tolist(), "align": spec.validation_align})
     write_parquet(pd.concat(tables, ignore_index=True), cat.results_file(f"{name}_parameters"),
                   units={"nominal": "m | rad", "identified": "m | rad", "delta": "m | rad", "std": "m | rad"},
                   dataset=name, method=method)
@@ -188,8 +189,13 @@ def _with_session_tool(model: RobotModel, spec, tool_nominal) -> RobotModel:
 
 
 def evaluate_on_session(catalog, model: RobotModel, session: str, model_frame: str,
-                        tool_nominal=None) -> np.ndarray:
-    """Per-sample position errors (m) of ``model`` on one recorded session."""
+                        tool_nominal=None, align: str = "auto") -> np.ndarray:
+    """Per-sample position errors (m) of ``model`` on one recorded session.
+
+    ``align``: ``auto`` re-registers the model's base to the data (6 dof rigid fit) when the
+    data's frame is not the model's (a closed-chain model on mocap data, or a ``frame: world``
+    table); ``never`` uses the model's own ``T_world_base`` (held-out data in the training
+    world frame); ``always`` re-registers."""
     spec = load_session(catalog, session)
     m = _with_session_tool(model, spec, tool_nominal)
     if spec.kind == "sphere":
@@ -201,9 +207,14 @@ def evaluate_on_session(catalog, model: RobotModel, session: str, model_frame: s
             raise InputError(f"session has {pts.shape[1]} measured points but {m.n_tool_points} tool points",
                              file=catalog.session_yaml(session), key="tool",
                              expected="one tool point per measured point")
-        return V.mocap_errors(m, q, pts, align=(frame == "world" or model_frame != frame)).ravel()
+        auto = frame == "world" or model_frame != frame
+        return V.mocap_errors(m, q, pts, align=_align(align, auto)).ravel()
     q, pts = mocap_static_windows(catalog, [session])
-    return V.mocap_errors(m, q, pts, align=(model_frame != "base")).ravel()
+    return V.mocap_errors(m, q, pts, align=_align(align, model_frame != "base")).ravel()
+
+
+def _align(mode: str, auto: bool) -> bool:
+    return {"never": False, "always": True}.get(mode, auto)
 
 
 def validate(ctx, task, *upstream):
@@ -221,7 +232,7 @@ def validate(ctx, task, *upstream):
             for s in validation_sessions(ctx, entry):
                 spec = load_session(cat, s)
                 model = load_model(m["model_yaml"]) if m["model_yaml"] else session_model(spec)
-                e = evaluate_on_session(cat, model, s, m["frame"], m.get("tool_nominal"))
+                e = evaluate_on_session(cat, model, s, m["frame"], m.get("tool_nominal"), m.get("align", "auto"))
                 errs.append(e)
                 samples.append(pd.DataFrame({"dataset": name, "model": m["label"], "validation": entry,
                                              "session": s, "sample": np.arange(len(e)), "error": e}))

@@ -14,7 +14,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import qr
 
-RTOL = 1e-6
+# A pivot below RTOL × the largest (unit-norm columns) is not identified. Genuinely identified
+# Panda parameters have relative pivots ≥ 0.1 in well-excited data; 1e-4 keeps those and drops
+# the nearly-dependent directions along which a fit would slide (seen on real socket data at
+# 5e-5: tens of mm of compensating length changes with identical predictions).
+RTOL = 1e-4
 
 
 @dataclass(frozen=True)

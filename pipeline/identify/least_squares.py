@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from pipeline.identify.identifiability import Identifiability, analyse
+from pipeline.identify.identifiability import RTOL, Identifiability, analyse
 from pipeline.kinematics import identification_jacobian, tool_points
 from pipeline.kinematics.model import RobotModel
 
@@ -171,7 +171,7 @@ class _Problem:
 
 # ----------------------------------------------------------------------------------- API
 def prepare(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bool = False,
-            rtol: float = 1e-6, point_sigma: float = 1e-4, distance_sigma: float = 1e-5,
+            rtol: float = RTOL, point_sigma: float = 1e-4, distance_sigma: float = 1e-5,
             socket_init: np.ndarray | None = None):
     """The problem, its starting vector (model ‖ sockets) and the identifiability analysis at
     the start: which parameters are estimated and which are fixed, and why (METHOD.md §5)."""
@@ -183,11 +183,18 @@ def prepare(start: RobotModel, meas: Measurements, *, fix=(), identify_base: boo
     unknown = [nm for nm in fix if nm not in names]
     if unknown:
         raise ValueError(f"unknown parameters to fix: {unknown}")
-    forced: dict[str, str] = {nm: "fixed by the configuration" for nm in fix}
+    reasons = fix if isinstance(fix, dict) else {}
+    forced: dict[str, str] = {nm: reasons.get(nm) or "fixed by the configuration" for nm in fix}
     base = [nm for nm in names if nm.startswith("base_")]
     if meas.kind == "closed_chain":
         for nm in base:
             forced.setdefault(nm, "base pose is not observable in a closed chain (absorbed by the socket centres)")
+        # moving the whole chain rigidly about / along the joint-1 axis (and, in modified DH,
+        # the constant row-1 transform) is absorbed by the sockets just like the base pose
+        first = ("theta1", "d1") if start.convention == "standard_dh" else ("alpha1", "a1", "theta1", "d1")
+        for nm in first:
+            forced.setdefault(nm, "moves the whole chain rigidly about/along the joint-1 axis: "
+                                  "absorbed by the socket centres in a closed chain")
         if not meas.distances:
             pin = _scale_pin(start, [nm for nm in names if nm not in forced])
             if pin:
@@ -205,7 +212,7 @@ def prepare(start: RobotModel, meas: Measurements, *, fix=(), identify_base: boo
 def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bool = False,
              loss: str = "linear", f_scale: float | None = None, point_sigma: float = 1e-4,
              distance_sigma: float = 1e-5, max_nfev: int = 200, method: str | None = None,
-             rtol: float = 1e-6, socket_init: np.ndarray | None = None) -> Identification:
+             rtol: float = RTOL, socket_init: np.ndarray | None = None) -> Identification:
     """Least-squares identification of the identifiable parameters [4.5].
 
     ``start``: the starting (nominal) model, also the values of fixed parameters. ``fix``:

@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from pipeline.identify.identifiability import RTOL
 from pipeline.identify.least_squares import Identification, Measurements, check_plausible, prepare
 from pipeline.kinematics.fk import tool_points_swarm
 
@@ -47,7 +48,7 @@ def _cost(start, meas: Measurements, X_full: np.ndarray, ws: float, wd: float) -
 def identify_pso(start, meas: Measurements, *, fix=(), identify_base: bool = False, n_particles: int = 64,
                  iterations: int = 300, seed: int = 0, inertia: float = 0.7, c_personal: float = 1.5,
                  c_global: float = 1.5, point_sigma: float = 1e-4, distance_sigma: float = 1e-5,
-                 rtol: float = 1e-6) -> Identification:
+                 rtol: float = RTOL) -> Identification:
     """PSO over the identifiable parameters (from the same analysis as :func:`identify`),
     inside ± bounds around the start values (2 mm, 0.3°). Deterministic for a given ``seed``."""
     t0 = time.perf_counter()

@@ -3,6 +3,7 @@ its inputs through the catalog, calls the maths, and writes one Parquet file und
 ``processed/<session>/`` with units and source hashes in its metadata."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -71,7 +72,7 @@ def ingest(ctx, task, *_):
     spec = load_session(cat, session)
     model = session_model(spec)
     d = cat.session_dir(session)
-    sources = {str(p.relative_to(cat.raw)): file_hash(p) for p in session_inputs(cat, session, spec)}
+    sources = {os.path.relpath(p, cat.raw): file_hash(p) for p in session_inputs(cat, session, spec)}
     info = {"session": session, "kind": spec.kind, "robot": spec.robot, "point": spec.point,
             "repetition": spec.repetition, "has_mocap": spec.mocap is not None,
             "tool": model.tool_points.tolist()}
