@@ -231,19 +231,37 @@ def distance_outliers(p: np.ndarray, ref: np.ndarray, tol: np.ndarray) -> np.nda
     N, k, _ = p.shape
     _, _, inc = _pairs(k)
     reject = np.zeros((N, k), bool)
-    cur = p.copy()
+    rows = np.flatnonzero(_bad_pairs(p, ref, tol).any(axis=1))     # only these can change
+    cur = p[rows].copy()
+    sub = np.zeros((len(rows), k), bool)
     for _ in range(k):
-        count = _bad_pairs(cur, ref, tol).astype(int) @ inc     # (N, k) deviating pairs per marker
+        count = _bad_pairs(cur, ref, tol).astype(int) @ inc     # (M, k) deviating pairs per marker
         worst = count.max(axis=1)
         if not worst.any():
             break
         hit = (count == worst[:, None]) & (worst[:, None] > 0)
-        reject |= hit
+        sub |= hit
         cur[hit] = np.nan
+    reject[rows] = sub
     return reject
 
 
 # --------------------------------------------------------------------------- velocity spikes
+def _sliding_nanmedian(v: np.ndarray, w: int) -> np.ndarray:
+    """Centred running median over ``w`` (odd) samples along axis 0, ignoring NaN (NaN where a
+    window has no finite value). Sort-based: NaN sorts last, the median is read at the middle
+    of each window's finite count."""
+    h = w // 2
+    pad = np.pad(v, ((h, h), (0, 0)), constant_values=np.nan)
+    win = np.sort(sliding_window_view(pad, w, axis=0), axis=-1)        # (N, d, w)
+    n = np.isfinite(win).sum(axis=-1, keepdims=True)
+    lo = np.take_along_axis(win, np.maximum((n - 1) // 2, 0), axis=-1)
+    hi = np.take_along_axis(win, np.minimum(n // 2, w - 1), axis=-1)
+    med = (0.5 * (lo + hi))[..., 0]
+    med[n[..., 0] == 0] = np.nan
+    return med
+
+
 def velocity_spikes(x: np.ndarray, params: CleanParams = CleanParams()) -> tuple[np.ndarray, list[tuple[int, int]]]:
     """Samples of short excursions (spikes) in one marker track ``(N, 3)``.
 
@@ -260,13 +278,7 @@ def velocity_spikes(x: np.ndarray, params: CleanParams = CleanParams()) -> tuple
         return mask, []
     v = np.full_like(x, np.nan)
     v[1:] = x[1:] - x[:-1]
-    w = params.spike_window | 1
-    h = w // 2
-    pad = np.pad(v, ((h, h), (0, 0)), constant_values=np.nan)
-    with np.errstate(all="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)     # all-NaN windows inside gaps
-        med = np.nanmedian(sliding_window_view(pad, w, axis=0), axis=-1)
-    r = v - med
+    r = v - _sliding_nanmedian(v, params.spike_window | 1)
     comp = r[np.isfinite(r)]
     if comp.size == 0:
         return mask, []
