@@ -242,3 +242,21 @@ def test_average_windows():
     np.testing.assert_allclose(avg.std, 1e-4, rtol=0.2)
     short = average_windows(t, wins, q, trim=5.0)              # longer trim than any window
     assert (short.count == 1).all()
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([3, 5, 9]), st.floats(0.0, 0.9))
+def test_sliding_nanmedian_equals_numpy(seed, w, p_nan):
+    import warnings
+
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    from pipeline.stages.clean import _sliding_nanmedian
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=(200, 3))
+    v[rng.random(v.shape) < p_nan] = np.nan
+    h = w // 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ref = np.nanmedian(sliding_window_view(np.pad(v, ((h, h), (0, 0)), constant_values=np.nan), w, axis=0), axis=-1)
+    np.testing.assert_allclose(_sliding_nanmedian(v, w), ref, equal_nan=True, atol=1e-15)

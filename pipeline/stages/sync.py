@@ -83,7 +83,8 @@ class SyncResult:
     ``peak_correlation``: height of the normalised cross-correlation peak; ``correlation``:
     Pearson correlation of the aligned speeds after refinement; ``window_offsets``:
     ``(W, 3)`` rows (mocap time, local offset, local peak correlation) of the windows used;
-    ``residual_rms`` (m/s); ``ok``; ``warnings``.
+    ``residual_rms`` (m/s) and ``n_samples`` (grid samples) of the refinement; ``ok``;
+    ``warnings``.
     """
 
     clock: ClockModel
