@@ -145,6 +145,7 @@ class MocapSource(Strict):
     tool_markers: list[str] | None = None        # … or its markers by name
     base_markers: dict[str, str] | None = None   # M1..M6 -> column names in the export
     base_body: str | None = None                 # auxiliary rigid body of the base markers [3.6–3.8]
+    base_offset: float = 0.0                     # b: base origin offset from the holes along x0 (m)
 
 
 class StaticTable(Strict):

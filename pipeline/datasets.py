@@ -145,7 +145,9 @@ def identify_dataset(ctx, task, *upstream):
         sub = meas if mask is None else meas.subset(np.flatnonzero(mask))
         n_all = len(sub.q)
         idx = spread_samples(sub.q, budget, groups=sub.socket) if n_all > budget else np.arange(n_all)
-        res = _run_method(method, start, sub.subset(idx), spec, identify_base=(frame == "world"))
+        # mocap: the marker base frame is not exactly the DH base (b, the joint-1 axis), so the
+        # six base parameters are candidates; the rank analysis drops the redundant ones
+        res = _run_method(method, start, sub.subset(idx), spec, identify_base=(method in ("mocap",)))
         out_dir = cat.report_dir(name) if label == "pooled" else cat.report_dir(name) / label
         std = {k: v for k, v in res.std.items()}
         source = {"dataset": name, "method": res.method, "model": label, "sessions": sessions,
@@ -178,14 +180,15 @@ def validation_sessions(ctx, entry: str) -> list[str]:
     return [entry]
 
 
-def _with_session_tool(model: RobotModel, spec, tool_nominal) -> RobotModel:
+def _with_session_tool(model: RobotModel, spec, tool_nominal) -> tuple[RobotModel, bool]:
     """The model's identified tool points when they calibrate the tool this session used (same
-    nominal tool), else the session's nominal tool points (another tool: marker body vs ball)."""
+    nominal tool); else the session's nominal tool points and ``True`` (another tool: marker
+    body vs ball — its offset is unknown to the model and is fitted on mocap data)."""
     session_tool = session_model(spec).tool_points
     if tool_nominal is not None and np.shape(tool_nominal) == session_tool.shape \
             and np.allclose(tool_nominal, session_tool, atol=1e-9):
-        return model
-    return model.with_tool_points(session_tool)
+        return model, False
+    return model.with_tool_points(session_tool), True
 
 
 def evaluate_on_session(catalog, model: RobotModel, session: str, model_frame: str,
@@ -195,9 +198,10 @@ def evaluate_on_session(catalog, model: RobotModel, session: str, model_frame: s
     ``align``: ``auto`` re-registers the model's base to the data (6 dof rigid fit) when the
     data's frame is not the model's (a closed-chain model on mocap data, or a ``frame: world``
     table); ``never`` uses the model's own ``T_world_base`` (held-out data in the training
-    world frame); ``always`` re-registers."""
+    world frame); ``always`` re-registers. On mocap data, a model calibrated with another tool
+    also gets this session's tool offset fitted (3 per point): the score is the robot's."""
     spec = load_session(catalog, session)
-    m = _with_session_tool(model, spec, tool_nominal)
+    m, other_tool = _with_session_tool(model, spec, tool_nominal)
     if spec.kind == "sphere":
         _, q = read_joints_table(catalog, session)
         return V.closed_chain_errors(m.with_tool_points(m.tool_points[:1]), q, np.zeros(len(q), int))
@@ -208,9 +212,9 @@ def evaluate_on_session(catalog, model: RobotModel, session: str, model_frame: s
                              file=catalog.session_yaml(session), key="tool",
                              expected="one tool point per measured point")
         auto = frame == "world" or model_frame != frame
-        return V.mocap_errors(m, q, pts, align=_align(align, auto)).ravel()
+        return V.mocap_errors(m, q, pts, align=_align(align, auto), fit_tool=other_tool).ravel()
     q, pts = mocap_static_windows(catalog, [session])
-    return V.mocap_errors(m, q, pts, align=_align(align, model_frame != "base")).ravel()
+    return V.mocap_errors(m, q, pts, align=_align(align, model_frame != "base"), fit_tool=other_tool).ravel()
 
 
 def _align(mode: str, auto: bool) -> bool:
@@ -222,7 +226,9 @@ def validate(ctx, task, *upstream):
     cat = ctx.catalog
     name = task.params["dataset"]
     if name == "nominal":
-        models = [{"label": "nominal", "model_yaml": None, "frame": "base"}]
+        # the nominal DH base is not known in the marker base frame (offset b, joint-1 axis):
+        # it is scored after the best rigid registration of its base on each mocap set
+        models = [{"label": "nominal", "model_yaml": None, "frame": "nominal"}]
     else:
         models = upstream[0]["models"]
     rows, samples = [], []

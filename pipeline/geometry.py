@@ -15,7 +15,7 @@ __all__ = [
     "Plane", "Circle", "fit_plane", "fit_circle", "closest_points_of_lines",
     "common_normal", "rotation_aligning", "skew", "rodrigues", "fit_rigid_transform",
     "quat_to_matrix", "matrix_to_quat", "make_transform", "invert_transform",
-    "transform_points", "unit", "orthonormal_basis",
+    "transform_points", "unit", "orthonormal_basis", "lstsq",
 ]
 
 PARALLEL_TOL = 1e-9  # |sin| below which two directions count as parallel
@@ -28,6 +28,17 @@ def unit(v: np.ndarray) -> np.ndarray:
     if np.any(n == 0):
         raise ValueError("cannot normalise a zero-length vector")
     return v / n
+
+
+def lstsq(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Least-squares solution of ``A x ≈ b`` (complete orthogonal factorisation, LAPACK gelsy).
+
+    Use this, not ``np.linalg.lstsq``: numpy's divide-and-conquer SVD driver (gelsd) runs ~100×
+    slower under the OpenBLAS core-type override some machines here set (OPENBLAS_CORETYPE),
+    while gelsy is fast everywhere and equally accurate for full-rank problems.
+    """
+    from scipy.linalg import lstsq as _lstsq
+    return _lstsq(A, b, lapack_driver="gelsy", check_finite=False)[0]
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -165,7 +176,7 @@ def fit_circle(points: np.ndarray, towards: np.ndarray | None = None) -> Circle:
     # Kåsa: x² + y² = 2 a x + 2 b y + c
     A = np.column_stack([2 * xy, np.ones(len(xy))])
     rhs = (xy ** 2).sum(axis=1)
-    (a, b, c), *_ = np.linalg.lstsq(A, rhs, rcond=None)
+    a, b, c = lstsq(A, rhs)
     r0 = np.sqrt(max(c + a * a + b * b, 0.0))
     c0 = plane.point + a * u + b * w
     n0 = plane.normal

@@ -85,8 +85,14 @@ def test_property_variants_with_base_and_tool(seed):
 @given(st.lists(st.floats(-3.05, 3.05), min_size=6, max_size=6))
 def test_property_any_configuration_is_recovered(qs):
     q = np.array(qs)[None]
-    res = ik(AUBO, fk(AUBO, q), q6_singular=q[0, 5])
-    assert generating_distance(res, q)[0] < 1e-6
+    T = fk(AUBO, q)
+    res = ik(AUBO, T, q6_singular=q[0, 5])
+    assert_solutions_reproduce(AUBO, res, T)
+    # near the wrist singularity (sin q5 -> 0) q4 and q6 are ill-conditioned: the joint error
+    # of an exact pose grows like eps / sin(q5)^2 (seen: 2e-6 rad at q5 = 6e-5), so the strict
+    # joint-space check applies away from it; the pose check above applies everywhere
+    tol = max(1e-6, 1e-13 / np.sin(q[0, 4]) ** 2)
+    assert generating_distance(res, q)[0] < tol
 
 
 def test_wrist_singularity_reported_and_q6_chosen():

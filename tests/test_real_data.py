@@ -174,7 +174,10 @@ def test_tiago_joint_offsets_find_the_arm_5_offset(real):
     p = pd.read_parquet(real["root"] / "processed/tiago/results/tiago_offsets_parameters.parquet").set_index("parameter")
     assert -0.060 < p.loc["theta6", "delta"] < -0.040
     assert p.loc["theta6", "std"] < 0.01
-    assert set(p[p.status == "identified"].index) >= {"d1", "theta6", "base_rx", "base_ry"}
+    ident = set(p[p.status == "identified"].index)
+    assert ident >= {"theta6", "base_rx", "base_ry"}
+    # the torso offset d1 and the base height are one direction: the base is preferred
+    assert len({"d1", "base_tz"} & ident) == 1
 
 
 def test_tiago_protocol_hashes_are_checked(real, tmp_path):

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import qr
+from scipy.linalg import qr, solve_triangular
 
 # A pivot below RTOL × the largest (unit-norm columns) is not identified. Genuinely identified
 # Panda parameters have relative pivots ≥ 0.1 in well-excited data; 1e-4 keeps those and drops
@@ -45,18 +45,54 @@ def _scaled(J: np.ndarray):
     return J / safe, norms
 
 
-def _combination(Js_kept: np.ndarray, col: np.ndarray, kept: list[str], top: int = 3) -> str:
-    if Js_kept.shape[1] == 0:
-        return ""
-    c, *_ = np.linalg.lstsq(Js_kept, col, rcond=None)
-    order = np.argsort(-np.abs(c))[:top]
-    parts = [f"{c[i]:+.3g}·{kept[i]}" for i in order if abs(c[i]) > 1e-3]
-    return " ≈ " + " ".join(parts) if parts else ""
+def _r(A: np.ndarray) -> np.ndarray:
+    """The small R factor of a tall matrix (unpivoted Householder QR). Every decomposition
+    here works on R: its singular values and pivoted QR equal those of A, and it is fast under
+    any BLAS (scipy's pivoted QR of the tall matrix is 5–15× slower with OPENBLAS_CORETYPE)."""
+    return np.linalg.qr(A, mode="r")
+
+
+def _svals(A: np.ndarray) -> np.ndarray:
+    """Singular values of a tall matrix through its R factor."""
+    if A.shape[1] == 0:
+        return np.zeros(0)
+    return np.linalg.svd(_r(A), compute_uv=False)
+
+
+def _combinations(Js_kept: np.ndarray, cols: np.ndarray, kept: list[str], top: int = 3) -> list[str]:
+    """For each column of ``cols``, the kept parameters whose combination mimics it: the
+    least-squares coefficients from one R factor of ``[kept | cols]``."""
+    k = Js_kept.shape[1]
+    if k == 0 or cols.shape[1] == 0:
+        return [""] * cols.shape[1]
+    R = _r(np.hstack([Js_kept, cols]))
+    C = solve_triangular(R[:k, :k], R[:k, k:])
+    out = []
+    for c in C.T:
+        order = np.argsort(-np.abs(c))[:top]
+        parts = [f"{c[i]:+.3g}·{kept[i]}" for i in order if abs(c[i]) > 1e-3]
+        out.append(" ≈ " + " ".join(parts) if parts else "")
+    return out
+
+
+def _ranked(R: np.ndarray) -> tuple[list[int], np.ndarray]:
+    """Column order and |pivots| of a pivoted QR of the (small, square) factor ``R``."""
+    R2, piv = qr(R, mode="r", pivoting=True)
+    d = np.abs(np.diag(R2))
+    return list(piv[: len(d)]) + list(piv[len(d):]), np.concatenate([d, np.zeros(len(piv) - len(d))])
 
 
 def analyse(J: np.ndarray, names: list[str], nuisance: np.ndarray | None = None,
-            rtol: float = RTOL, forced_fixed: dict[str, str] | None = None) -> Identifiability:
+            rtol: float = RTOL, forced_fixed: dict[str, str] | None = None,
+            preferred: list[str] | tuple[str, ...] = ()) -> Identifiability:
     """Rank-revealing analysis of ``J`` (rows × candidate parameters).
+
+    Columns are unit-norm, so a pivot is the fraction of a parameter's effect that no parameter
+    ranked before it explains; below ``rtol`` it is not identified. ``preferred`` parameters are
+    ranked first: where a preferred and another parameter have the same effect (the tool point
+    and the last link's DH parameters; the base pose and joint 1's θ, d), the preferred one is
+    estimated and the other fixed at its nominal value — the effect is attributed to the tool /
+    the base, which change between setups, not to the robot.
 
     ``nuisance``: extra columns (rows × m) that are always estimated (socket centres); their
     span is removed before ranking the candidates. ``forced_fixed``: parameters fixed by the
@@ -69,8 +105,7 @@ def analyse(J: np.ndarray, names: list[str], nuisance: np.ndarray | None = None,
     Jn = None
     if nuisance is not None and nuisance.shape[1]:
         Jn, _ = _scaled(nuisance)
-        Qn, _ = np.linalg.qr(Jn)
-        Jc = Jc - Qn @ (Qn.T @ Jc)
+        Jc = Jc - Jn @ np.linalg.solve(Jn.T @ Jn, Jn.T @ Jc)   # remove the nuisance span
     Js, norms = _scaled(Jc)
     fixed = dict(forced_fixed)
     zero = norms <= 1e-12 * max(norms.max(initial=0.0), 1e-300)
@@ -85,25 +120,32 @@ def analyse(J: np.ndarray, names: list[str], nuisance: np.ndarray | None = None,
     sv = np.array([])
     if live:
         A = Js[:, live]
-        R, piv = qr(A, mode="r", pivoting=True)
-        diag = np.abs(np.diag(R))
-        ref = diag[0] if len(diag) else 1.0
-        rank = int(np.sum(diag > rtol * ref))
-        for r, p in enumerate(piv):
-            pivots[names[cand[live[p]]]] = float(diag[r] / ref) if r < len(diag) else 0.0
-        kept_idx = sorted(live[p] for p in piv[:rank])
+        pref = set(preferred or ())
+        first = [k for k, j in enumerate(live) if names[cand[j]] in pref]
+        rest = [k for k, j in enumerate(live) if names[cand[j]] not in pref]
+        # block 1: the preferred parameters ranked among themselves
+        order_p, diag_p = _ranked(_r(A[:, first])) if first else ([], np.zeros(0))
+        keep_p = [first[i] for i, d in zip(order_p, diag_p) if d > rtol]
+        # block 2: the others, after removing what the kept preferred ones explain — the R22
+        # block of R([kept preferred | others]) is the R factor of that projection
+        R = _r(np.hstack([A[:, keep_p], A[:, rest]]))
+        order_r, diag_r = _ranked(R[len(keep_p):, len(keep_p):]) if rest else ([], np.zeros(0))
+        ranking = [(first[i], d) for i, d in zip(order_p, diag_p)] + [(rest[i], d) for i, d in zip(order_r, diag_r)]
+        for k, d in ranking:
+            pivots[names[cand[live[k]]]] = float(d)
+        kept_idx = sorted(live[k] for k, d in ranking if d > rtol)
         kept_names = [names[cand[j]] for j in kept_idx]
         Ak = Js[:, kept_idx]
-        for p in piv[rank:]:
-            j = live[p]
+        dropped = [live[k] for k, d in ranking if d <= rtol]
+        for j, combo in zip(dropped, _combinations(Ak, Js[:, dropped], kept_names)):
             fixed[names[cand[j]]] = ("not identifiable from these data (linearly dependent on the others"
-                                     + _combination(Ak, Js[:, j], kept_names) + ")")
-        sv = np.linalg.svd(A, compute_uv=False)
+                                     + combo + ")")
+        sv = _svals(A)
     kept = [names[cand[j]] for j in kept_idx]
     # condition number of everything that is estimated (kept + nuisance), scaled
     cols = [Js[:, kept_idx]] + ([Jn] if Jn is not None else [])
     Jall = np.hstack(cols) if sum(c.shape[1] for c in cols) else np.zeros((1, 1))
-    s_all = np.linalg.svd(Jall, compute_uv=False)
+    s_all = _svals(Jall)
     cond = float(s_all[0] / s_all[-1]) if s_all[-1] > 0 else float("inf")
     order = {nm: i for i, nm in enumerate(names)}
     fixed = dict(sorted(fixed.items(), key=lambda kv: order.get(kv[0], 1e9)))

@@ -204,8 +204,9 @@ def prepare(start: RobotModel, meas: Measurements, *, fix=(), identify_base: boo
         for nm in base:
             forced.setdefault(nm, "base frame given by the measurement (frame: base)")
     _, J0 = prob.evaluate(full0)
+    preferred = [nm for nm in names if nm.startswith(("tool", "base_"))]
     ident = analyse(J0[:, : prob.P], names, nuisance=J0[:, prob.P:] if S else None,
-                    rtol=rtol, forced_fixed=forced)
+                    rtol=rtol, forced_fixed=forced, preferred=preferred)
     return prob, full0, ident
 
 

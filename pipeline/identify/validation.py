@@ -14,18 +14,35 @@ def _predicted(model: RobotModel, q: np.ndarray) -> np.ndarray:
     return p.reshape(len(q), -1, 3)
 
 
-def mocap_errors(model: RobotModel, q: np.ndarray, points: np.ndarray, align: bool = False) -> np.ndarray:
+def mocap_errors(model: RobotModel, q: np.ndarray, points: np.ndarray, align: bool = False,
+                 fit_tool: bool = False) -> np.ndarray:
     """``(N, k)`` distances between predicted and measured tool points (NaN where missing).
 
-    ``align``: first fit the rigid transform predicted → measured (for data in a frame whose
-    relation to the model's world is unknown, e.g. a model identified on other data)."""
+    ``align``: first register the model's base to the data (6-dof rigid fit; for data in a
+    frame whose relation to the model's world is unknown). ``fit_tool``: also fit the tool
+    points (3 per point, in the last joint frame) — for a model calibrated with another tool,
+    so that the score is the robot's accuracy, not the unknown offset of this tool."""
+    meas = np.asarray(points, float).reshape(len(q), -1, 3)
+    if fit_tool:
+        from pipeline.identify.least_squares import Measurements, identify
+        names = model.parameter_names()
+        fix = [nm for nm in names if not nm.startswith("tool") and not (align and nm.startswith("base_"))]
+        if align:
+            model = _registered(model, q, meas)
+        model = identify(model, Measurements(q, points=meas), fix=fix, identify_base=align).model
+        return np.linalg.norm(_predicted(model, q) - meas, axis=-1)
     pred = _predicted(model, q)
-    meas = np.asarray(points, float).reshape(pred.shape)
     if align:
-        ok = np.isfinite(meas).all(-1)
-        T, _ = fit_rigid_transform(pred[ok], meas[ok])
-        pred = transform_points(T, pred)
+        return np.linalg.norm(_predicted(_registered(model, q, meas), q) - meas, axis=-1)
     return np.linalg.norm(pred - meas, axis=-1)
+
+
+def _registered(model: RobotModel, q: np.ndarray, meas: np.ndarray) -> RobotModel:
+    """The model with its base moved by the rigid fit of its predictions onto ``meas``."""
+    pred = _predicted(model, q)
+    ok = np.isfinite(meas).all(-1)
+    T, _ = fit_rigid_transform(pred[ok], meas[ok])
+    return model.replace(T_world_base=T @ model.T_world_base)
 
 
 def closed_chain_errors(model: RobotModel, q: np.ndarray, socket: np.ndarray) -> np.ndarray:

@@ -155,7 +155,11 @@ def write_reports(ctx, task, *records):
              "Every model (nominal included) on every validation set: position error ‖e_p‖ per "
              "sample, mean / std / max in mm. Closed-chain sets: distance of each ball position from "
              "its socket centre (as predicted by the model); mocap sets: distance between predicted and "
-             "measured tool points in the robot base (base-aligned for models identified in a closed chain).",
+             "measured tool points in the robot base frame of the markers. Models whose base is not "
+             "known in that frame — the nominal one and those identified in a closed chain — are scored after "
+             "the best rigid (6-dof) registration of their base on each set, and models calibrated with another "
+             "tool (the ball) also get this set's tool offset fitted (3 per point), so that the score is the "
+             "robot's accuracy; models identified from mocap are scored with their own base and tool.",
              "", "## Verdicts", ""]
     for ds, ms in models.items():
         lines.append(verdict(ds, ms, stats))
