@@ -136,7 +136,7 @@ sphere:                 # sphere sessions sph_<P>_r<k>: ball in a socket, self-m
 presets:
   small:                # tests: a few seconds, every kind of session, all artefacts still on
     workers: 1
-    circles: {joints: [1, 4, 7], range_fraction: 0.5, speed_fraction: 0.3}
+    circles: {joints: [1, 2, 3, 4, 5, 6, 7], range_fraction: 0.5, speed_fraction: 0.3}
     random: {count: 4}
     grid: {limit: 4}
     sphere: {repetitions: 1, duration_s: 40.0, speed_rad_s: 1.0}

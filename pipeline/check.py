@@ -88,15 +88,15 @@ def check_session(catalog, session: str, out_dir: Path) -> tuple[list[str], list
             if vis < MIN_VISIBILITY:
                 warns.append(f"{name} visible in only {100 * vis:.1f} % of the frames")
         if spec.mocap.tool_body and t is not None:
-            try:
-                from pipeline.stages import sync as S
-                clock = S.estimate_clock(t, q, take.time, take.rigid_bodies[spec.mocap.tool_body].position, model)
-                lines.append(f"- clock sync: offset {clock.offset:.4f} s, drift {clock.drift * 1e6:.1f} ppm, "
-                             f"quality {clock.quality:.3f}")
-                if not clock.ok:
-                    warns.append(f"clock sync quality is low ({clock.quality:.3f}): the motion may be too small")
-            except (ImportError, AttributeError, TypeError):
-                lines.append("- clock sync: not available in this version")
+            from pipeline.stages.sync import estimate_clock
+            res = estimate_clock(take.time, take.rigid_bodies[spec.mocap.tool_body].position, t, q, model,
+                                 tool_point=model.tool_points.mean(axis=0))
+            lines.append(f"- clock sync (t_robot = offset + (1 + drift)·t_mocap): offset {res.offset:.4f} s "
+                         f"± {res.offset_std * 1e3:.3f} ms, drift {res.drift * 1e6:.2f} ± {res.drift_std * 1e6:.2f} ppm, "
+                         f"correlation {res.correlation:.3f}")
+            warns += [f"clock sync: {w}" for w in res.warnings]
+            if not res.ok and not res.warnings:
+                warns.append(f"clock sync quality is low (correlation {res.correlation:.3f})")
     frac, hist = joint_coverage(q, model.q_min, model.q_max)
     thr, why = coverage_threshold(catalog)
     lines += ["", f"Joint-range coverage (warning below {100 * thr:.0f} %, {why}):", "",

@@ -38,7 +38,7 @@ from scipy.optimize import least_squares
 
 from pipeline.config import Strict, read_yaml
 from pipeline.errors import InputError
-from pipeline.geometry import invert_transform, make_transform, unit
+from pipeline.geometry import invert_transform, make_transform, unit, lstsq
 from pipeline.io.files import atomic_path, atomic_write_text
 
 MM = 1e-3                     # metres per millimetre
@@ -140,7 +140,7 @@ def multilaterate_linear(t: np.ndarray, L: np.ndarray) -> np.ndarray:
     L2 = L ** 2
     d2 = (d ** 2).sum(axis=1)
     b = (L2 - L2.mean()) - (d2 - d2.mean())
-    q, *_ = np.linalg.lstsq(-2.0 * d, b, rcond=None)
+    q = lstsq(-2.0 * d, b)
     return c + q
 
 

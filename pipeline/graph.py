@@ -90,4 +90,8 @@ def build(ctx: Context, only: str | None = None) -> dict[str, Task]:
         rk = "report/summary"
         tasks[rk] = Task(rk, summary.write_reports, validations, [], {"datasets": wanted_datasets},
                          [cat.summary_file()], "report")
+        from pipeline.report import rerun_rec
+        tasks["report/rerun"] = Task("report/rerun", rerun_rec.write_recordings, validations + [rk], [],
+                                     {"datasets": wanted_datasets},
+                                     rerun_rec.outputs(cat, cfg, wanted_datasets), "report")
     return tasks

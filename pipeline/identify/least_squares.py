@@ -30,6 +30,7 @@ LENGTH_PARAMS = ("a", "d")
 # a step beyond these from the start is not a calibration but a diverged fit
 MAX_LENGTH_STEP = 0.02       # m
 MAX_ANGLE_STEP = np.radians(5.0)
+MIN_REDUNDANCY = 3           # residuals per estimated unknown below which a fit is not trusted
 
 
 @dataclass(frozen=True)
@@ -278,6 +279,9 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
         n_samples=len(meas.q), nfev=int(sol.nfev), seconds=time.perf_counter() - t0,
         success=bool(sol.status > 0), message=str(sol.message))
     out.warnings.extend(check_plausible(start, model, ident, out))
+    if n_rows < MIN_REDUNDANCY * len(free_idx):
+        out.warnings.append(f"untrusted: too few measurements ({n_rows} residuals for {len(free_idx)} unknowns, "
+                            f"fewer than {MIN_REDUNDANCY}× redundancy): the fit can match them without being right")
     return out
 
 

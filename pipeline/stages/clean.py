@@ -36,6 +36,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from pipeline.geometry import lstsq
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.signal import butter, filtfilt
 
@@ -320,7 +322,7 @@ def zero_phase_lowpass(x: np.ndarray, rate: float, cutoff_hz: float, order: int 
     A = np.column_stack([np.ones(L), np.arange(L, dtype=float)])
 
     def anchor(seg):                                # the line's value at the end sample
-        coef, *_ = np.linalg.lstsq(A, seg.reshape(L, -1), rcond=None)
+        coef = lstsq(A, seg.reshape(L, -1))
         return coef[0].reshape(seg.shape[1:])
 
     first, last = anchor(x[:L]), anchor(x[::-1][:L])

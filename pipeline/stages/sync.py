@@ -35,6 +35,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from pipeline.geometry import lstsq
 from scipy.signal import butter, correlate, filtfilt
 
 from pipeline.kinematics import RobotModel, tool_points
@@ -262,7 +264,7 @@ def _refine(m: SpeedSignal, r: SpeedSignal, offset: float, drift: float, params:
         J = np.column_stack([g * ds[use], g * ds[use] * (tm[use] - tc), s[use], np.ones(use.sum())])
         scale = np.sqrt((J ** 2).sum(0))
         scale[scale == 0] = 1.0
-        step, *_ = np.linalg.lstsq(J / scale, res, rcond=None)
+        step = lstsq(J / scale, res)
         step /= scale
         o_c, d, g, c = o_c + step[0], d + step[1], g + step[2], c + step[3]
         if it == 2:                                  # robust: drop gross outliers once

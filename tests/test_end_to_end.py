@@ -1,0 +1,91 @@
+"""The whole pipeline on the simulator's small preset: every method produces a model that beats
+the nominal one against the simulator's ground truth, a rerun is fully cached, and changing one
+recording reruns only what depends on it."""
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline.geometry import fit_rigid_transform, transform_points
+from pipeline.kinematics import load_model, tool_points
+from pipeline.run import run_pipeline
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    root = tmp_path_factory.mktemp("e2e")
+    for extra in ([], ["--pipeline-config", str(root / "pipeline.yaml")]):
+        out = subprocess.run([sys.executable, "-m", "pipeline", "simulate", "--small", "--raw", str(root / "raw"), *extra],
+                             capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+    code = run_pipeline(config=root / "pipeline.yaml", raw=root / "raw", processed=root / "processed",
+                        reports=root / "reports", scheduler="threads")
+    return root, code
+
+
+def truth_error(model, truth, true_point):
+    """Workspace error of a model's (calibrated) tool point against the simulator's true robot
+    carrying the same tool point, after a rigid registration (the model's base is the marker
+    frame, or unobservable in a closed chain)."""
+    t = truth.with_tool_points([true_point])
+    q = t.random_configurations(2000, rng=5, margin=0.2)
+    a, b = tool_points(model.with_tool_points(model.tool_points[:1]), q), tool_points(t, q)
+    T, _ = fit_rigid_transform(a, b)
+    return np.linalg.norm(transform_points(T, a) - b, axis=1)
+
+
+def test_every_dataset_succeeds_and_beats_nominal(small):
+    root, code = small
+    assert code == 0
+    stats = pd.read_parquet(root / "processed/results/summary.parquet")
+    nominal = stats[stats.dataset == "nominal"].set_index("validation")["mean"]
+    pooled = stats[stats.model == "pooled"]
+    assert set(pooled.dataset) >= {"RSA", "GEO", "P1", "Pall"}
+    for _, r in pooled[pooled.dataset.isin(["GEO", "Pall"])].iterrows():
+        assert r["mean"] < nominal[r["validation"]], (r["dataset"], r["validation"])
+    summary = (root / "reports/summary.md").read_text()
+    assert "## Verdicts" in summary
+    # the small preset's random session has 4 stops: 12 residuals cannot calibrate a Panda,
+    # and the report must say so instead of presenting the (over-fitted) model as a result
+    rsa = next(l for l in summary.splitlines() if l.startswith("- **RSA**"))
+    assert "not trusted" in rsa and "too few measurements" in rsa
+
+
+def test_models_are_close_to_the_truth(small):
+    root, _ = small
+    truth = load_model(root / "raw/_truth/model.yaml")   # tool points: Tool origin, ball, markers
+    for ds, k in (("GEO", 0), ("Pall", 1)):
+        model = load_model(root / f"reports/{ds}/model.yaml")
+        nominal = load_model("panda").with_tool_points(model.tool_points[:1])  # same tool, nominal robot
+        e = truth_error(model, truth, truth.tool_points[k])
+        e_nom = truth_error(nominal, truth, truth.tool_points[k])
+        assert e.mean() < 0.3e-3 and e.mean() < 0.5 * e_nom.mean(), (ds, e.mean(), e_nom.mean())
+
+
+def test_stage_outputs_follow_the_contract(small):
+    root, _ = small
+    base = pd.read_parquet(root / "processed/rsa/base.parquet")
+    assert {"time", "base_ok", "T.00", "T.33", "p.1.x"} <= set(base.columns)
+    assert base["base_ok"].mean() > 0.95
+    import pyarrow.parquet as pq
+    meta = pq.read_schema(root / "processed/rsa/sync.parquet").metadata[b"pipeline"]
+    assert b"offset" in meta and b"units" in meta and b"sources" in meta
+
+
+def test_rerun_is_cached_and_a_change_reruns_downstream_only(small, capsys):
+    root, _ = small
+    kw = dict(config=root / "pipeline.yaml", raw=root / "raw", processed=root / "processed", reports=root / "reports")
+    capsys.readouterr()
+    assert run_pipeline(**kw) == 0
+    assert "[    ran]" not in capsys.readouterr().out
+    joints = root / "raw/grid/joints.csv"
+    lines = joints.read_text().splitlines()
+    joints.write_text("\n".join(lines[:-5]) + "\n")
+    assert run_pipeline(**kw) == 0
+    ran = {l.split()[-1] for l in capsys.readouterr().out.splitlines() if "[    ran]" in l}
+    assert {"session/grid/ingest", "session/grid/sync"} <= ran
+    assert not any(k.startswith(("session/rsa", "session/circles", "dataset/RSA/identify", "dataset/GEO/identify",
+                                 "dataset/P1/identify")) for k in ran)
+    assert "dataset/RSA/validate" in ran  # validated on grid
