@@ -184,3 +184,19 @@ def test_statistics():
     assert r["mean_of_mean"] == 2.0 and r["max_of_max"] == 6.0 and r["std_of_max"] == pytest.approx(np.sqrt(2))
     frac, hist = joint_coverage(np.array([[0.1], [0.2], [0.9]]), np.array([0.0]), np.array([1.0]), bins=10)
     assert frac[0] == pytest.approx(0.3) and hist.sum() == pytest.approx(100)
+
+
+def test_python_api_end_to_end(truth, sphere_data):
+    import doctest
+
+    from pipeline import api
+    assert doctest.testmod(api).failed == 0
+    q, sock = sphere_data
+    res = api.identify_closed_chain(NOMINAL, q, sock, distances=distances())
+    assert res.rms < 1e-6
+    before = api.evaluate_closed_chain(NOMINAL, q, sock)["mean"]
+    after = api.evaluate_closed_chain(res.model, q, sock)["mean"]
+    assert after < 1e-6 < before
+    qm = NOMINAL.random_configurations(200, rng=11)
+    r2 = api.identify_mocap(NOMINAL, qm, tool_points(truth, qm))
+    assert api.evaluate_mocap(r2.model, qm, tool_points(truth, qm))["max"] < 1e-6

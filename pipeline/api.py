@@ -1,0 +1,81 @@
+"""The pipeline's maths without files: identify a model from arrays and score a model on
+arrays. Everything is SI (m, rad); see README "Python API".
+
+>>> import numpy as np
+>>> from pipeline import api
+>>> panda = api.load_model("panda").with_tool_points([[0, 0, 0.15]])
+>>> q = panda.random_configurations(300, rng=0)
+>>> p = api.tool_points(panda, q)                      # pretend these were measured
+>>> res = api.identify_mocap(panda, q, p)
+>>> bool(res.rms < 1e-9)
+True
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.identify.least_squares import Identification, Measurements, fit_nominal_mean, identify
+from pipeline.identify.pso import identify_pso
+from pipeline.identify.sampling import spread_samples
+from pipeline.identify.validation import closed_chain_errors, error_stats, mocap_errors
+from pipeline.kinematics import RobotModel, fk, load_model, tool_points, write_model_yaml
+
+__all__ = ["identify_mocap", "identify_closed_chain", "evaluate_mocap", "evaluate_closed_chain",
+           "Identification", "RobotModel", "load_model", "fk", "tool_points", "write_model_yaml",
+           "spread_samples"]
+
+
+def _model(robot) -> RobotModel:
+    return robot if isinstance(robot, RobotModel) else load_model(robot)
+
+
+def identify_mocap(robot, q, points, *, identify_base: bool = True, method: str = "least_squares",
+                   **options) -> Identification:
+    """Identify from measured tool points.
+
+    ``robot``: a :class:`RobotModel` (its tool points: one per measured point, in the last joint
+    frame) or a robot name / YAML path. ``q`` ``(N, n)``; ``points`` ``(N, 3)`` or ``(N, k, 3)``
+    (NaN = missing) in the frame of ``robot.T_world_base`` (the robot base from markers, or a
+    mocap world frame). ``identify_base``: the six base parameters are estimated too (the rank
+    analysis drops those joint 1 already explains); ``False`` trusts the given base exactly.
+    ``method``: ``least_squares`` or ``pso``.
+    ``options``: ``fix`` (names or name → reason), ``loss``, ``f_scale``, ``point_sigma``,
+    ``rtol`` … of :func:`pipeline.identify.least_squares.identify`.
+    """
+    model = _model(robot)
+    pts = np.asarray(points, float)
+    pts = pts[:, None, :] if pts.ndim == 2 else pts
+    meas = Measurements(np.asarray(q, float), points=pts)
+    fn = identify_pso if method == "pso" else identify
+    return fn(model, meas, identify_base=identify_base, **options)
+
+
+def identify_closed_chain(robot, q, socket, *, distances=(), socket_names=None,
+                          method: str = "closed_chain", **options) -> Identification:
+    """Identify from a closed chain: the tool (ball) point of every sample sits in its socket.
+
+    ``socket`` ``(N,)`` integer socket index per sample; ``distances``: ``[(a, b, metres), …]``
+    known distances between sockets (without any, one length is pinned to its nominal value —
+    see ``result.identifiability.fixed``). ``method``: ``closed_chain`` (least squares, socket
+    centres estimated), ``closed_chain_nominal_mean`` (thesis baseline) or ``pso``.
+    """
+    model = _model(robot)
+    socket = np.asarray(socket, int)
+    names = tuple(socket_names or (f"S{i}" for i in range(int(socket.max()) + 1)))
+    meas = Measurements(np.asarray(q, float), socket=socket, socket_names=names,
+                        distances=tuple((int(a), int(b), float(d)) for a, b, d in distances))
+    fn = {"closed_chain": identify, "closed_chain_nominal_mean": fit_nominal_mean, "pso": identify_pso}[method]
+    return fn(model, meas, **options)
+
+
+def evaluate_mocap(model, q, points, *, register: bool = False) -> dict:
+    """Position-error statistics (m) of ``model`` against measured points; ``register`` first
+    fits the model's base to the data (6 dof)."""
+    e = mocap_errors(_model(model), np.asarray(q, float), np.asarray(points, float), align=register)
+    return {**error_stats(e), "errors": e}
+
+
+def evaluate_closed_chain(model, q, socket) -> dict:
+    """Spread (m) of the model's predicted ball positions around each socket's centre."""
+    e = closed_chain_errors(_model(model), np.asarray(q, float), np.asarray(socket, int))
+    return {**error_stats(e), "errors": e}
