@@ -23,7 +23,6 @@ converted at that boundary), the output writers and the click ``command``.
 from __future__ import annotations
 
 import difflib
-import hashlib
 import itertools
 import typing
 import uuid
@@ -40,6 +39,7 @@ from pipeline.config import Strict, read_yaml
 from pipeline.errors import InputError
 from pipeline.geometry import invert_transform, make_transform, unit, lstsq
 from pipeline.io.files import atomic_path, atomic_write_text
+from pipeline.io.parquet import file_hash, write_parquet
 
 MM = 1e-3                     # metres per millimetre
 POINTS = ("p1", "p2", "p3")   # calibration points of the tool, in the order of [3.15]
@@ -820,15 +820,6 @@ def _atomic(path: Path, write) -> Path:
     return path
 
 
-def _write_parquet(df: pd.DataFrame, path: Path, metadata: dict[str, str]) -> Path:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    tbl = pa.Table.from_pandas(df, preserve_index=False)
-    meta = {**(tbl.schema.metadata or {}), **{k.encode(): v.encode() for k, v in metadata.items()}}
-    return _atomic(path, lambda tmp: pq.write_table(tbl.replace_schema_metadata(meta), tmp))
-
-
 def _plot_residuals(result: DualbaseResult, tables, path: Path) -> Path:
     import matplotlib
 
@@ -982,10 +973,6 @@ def _write_rrd(result: DualbaseResult, table: pd.DataFrame, path: Path, recordin
 
 
 # --------------------------------------------------------------------------- run + command
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 @dataclass
 class RunOutput:
     result: DualbaseResult
@@ -1020,19 +1007,18 @@ def run(config_path: str | Path, table_path: str | Path | None = None,
                            cfg.fit.settings(), cfg.groups)
     except DegenerateGeometry as exc:
         raise InputError(str(exc), file=table_path) from None
-    inputs = {str(table_path): _sha256(table_path), str(config_path): _sha256(config_path)}
+    inputs = {str(table_path): file_hash(table_path), str(config_path): file_hash(config_path)}
     if tool_table is not None:
         tool_table = Path(tool_table)
         for robot, (T_B_T, T_B_E) in load_tool_poses(tool_table, robots).items():
             result.tool_frames[robot] = tool_frame(T_B_T, T_B_E)
-        inputs[str(tool_table)] = _sha256(tool_table)
+        inputs[str(tool_table)] = file_hash(tool_table)
 
     tables = result_tables(result, table)
     out_dir, reports_dir = Path(out_dir), Path(reports_dir)
-    meta = {"units": "mm (translations, coordinates, residuals), deg (angles)",
-            "frames": "T_a_b = pose of frame b in frame a (maps b-coordinates to a)",
-            "sources": " ".join(f"{k}:sha256:{v}" for k, v in inputs.items())}
-    files = {name: _write_parquet(df, out_dir / f"{name}.parquet", meta)
+    units = {"*_mm": "mm", "translations": "mm", "angles": "deg"}
+    frames_doc = "T_a_b = pose of frame b in frame a (maps b-coordinates to a)"
+    files = {name: write_parquet(df, out_dir / f"{name}.parquet", units=units, sources=inputs, frames=frames_doc)
              for name, df in tables.items()}
     files["plot"] = _plot_residuals(result, tables, reports_dir / "residuals.png")
     report = render_report(result, tables, inputs, files["plot"].name)

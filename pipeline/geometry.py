@@ -15,7 +15,7 @@ __all__ = [
     "Plane", "Circle", "fit_plane", "fit_circle", "closest_points_of_lines",
     "common_normal", "rotation_aligning", "skew", "rodrigues", "fit_rigid_transform",
     "quat_to_matrix", "matrix_to_quat", "make_transform", "invert_transform",
-    "transform_points", "unit", "orthonormal_basis", "lstsq",
+    "transform_points", "unit", "orthonormal_basis", "lstsq", "fit_rigid_transforms",
 ]
 
 PARALLEL_TOL = 1e-9  # |sin| below which two directions count as parallel
@@ -359,3 +359,30 @@ def fit_rigid_transform(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | 
     T = make_transform(scale * R, t)
     rms = float(np.sqrt(np.sum(w * ((transform_points(T, src) - dst) ** 2).sum(axis=1))))
     return (T, rms, scale) if with_scale else (T, rms)
+
+
+def fit_rigid_transforms(layout: np.ndarray, measured: np.ndarray, seen: np.ndarray):
+    """Batched weighted Kabsch: per sample, ``measured ≈ R · layout + t`` over the ``seen``
+    markers (the vectorised twin of :func:`fit_rigid_transform`, for rigid bodies over time).
+
+    ``layout`` ``(k, 3)``, ``measured`` ``(N, k, 3)``, ``seen`` ``(N, k)`` bool. Returns
+    ``(R (N, 3, 3), t (N, 3), valid (N,))``; ``valid`` needs ≥ 3 seen, non-collinear markers
+    (elsewhere R is the identity and t the seen centroid).
+    """
+    w = np.asarray(seen, float)
+    nv = w.sum(axis=1)
+    den = np.maximum(nv, 1.0)[:, None]
+    meas = np.where(seen[..., None], measured, 0.0)
+    c_l = (w @ layout) / den
+    c_m = np.einsum("nk,nkj->nj", w, meas) / den
+    H = np.einsum("nk,nki,nkj->nij", w, layout[None] - c_l[:, None], meas - c_m[:, None])
+    U, S, Vt = np.linalg.svd(H)
+    V, Ut = np.swapaxes(Vt, 1, 2), np.swapaxes(U, 1, 2)
+    d = np.sign(np.linalg.det(V @ Ut))
+    D = np.broadcast_to(np.eye(3), H.shape).copy()
+    D[:, 2, 2] = np.where(d == 0, 1.0, d)
+    R = V @ D @ Ut
+    valid = (nv >= 3) & (S[:, 1] > 1e-9 * np.maximum(S[:, 0], 1e-300))
+    R[~valid] = np.eye(3)
+    t = c_m - np.einsum("nij,nj->ni", R, c_l)
+    return R, t, valid

@@ -166,3 +166,20 @@ def test_transform_inverse_and_points(seed, t):
     assert np.allclose(g.invert_transform(T) @ T, np.eye(4), atol=1e-12)
     p = np.random.default_rng(seed).normal(size=(5, 3))
     assert np.allclose(g.transform_points(g.invert_transform(T), g.transform_points(T, p)), p, atol=1e-12)
+
+
+@given(seed=seeds)
+def test_batched_rigid_fit_matches_the_single_fit(seed):
+    rng = np.random.default_rng(seed)
+    layout = rng.uniform(-0.1, 0.1, (5, 3))
+    R = Rotation.random(6, random_state=seed).as_matrix()
+    t = rng.uniform(-1, 1, (6, 3))
+    meas = np.einsum("nij,kj->nki", R, layout) + t[:, None] + rng.normal(0, 1e-4, (6, 5, 3))
+    seen = rng.random((6, 5)) > 0.2
+    seen[0] = True
+    seen[1, 2:] = False   # two markers only: not valid
+    Rb, tb, valid = g.fit_rigid_transforms(layout, meas, seen)
+    assert not valid[1] and valid[0]
+    for n in np.flatnonzero(valid):
+        T, _ = g.fit_rigid_transform(layout[seen[n]], meas[n, seen[n]])
+        assert np.allclose(Rb[n], T[:3, :3], atol=1e-9) and np.allclose(tb[n], T[:3, 3], atol=1e-9)

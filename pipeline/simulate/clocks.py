@@ -7,25 +7,14 @@ and a few dropped samples make the log look recorded.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from pipeline.simulate.config import RobotLog
+from pipeline.stages.sync import ClockModel
 
 
-@dataclass(frozen=True)
-class RobotClock:
-    """``t_robot = offset + (1 + drift) · t_mocap`` (s; drift dimensionless)."""
-
-    offset: float
-    drift: float
-
-    def to_robot(self, t_mocap):
-        return self.offset + (1.0 + self.drift) * np.asarray(t_mocap, float)
-
-    def to_mocap(self, t_robot):
-        return (np.asarray(t_robot, float) - self.offset) / (1.0 + self.drift)
+# One clock model for the simulator and the sync stage: t_robot = offset + (1 + drift) · t_mocap
+RobotClock = ClockModel
 
 
 def draw_clock(cfg: RobotLog, rng: np.random.Generator) -> RobotClock:

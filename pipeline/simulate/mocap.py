@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.geometry import matrix_to_quat
+from pipeline.geometry import fit_rigid_transforms, matrix_to_quat
 from pipeline.io.motive_writer import MarkerTrack, RigidBodyTrack
 from pipeline.simulate.config import Mocap
 from pipeline.simulate.world import RigidBody
@@ -66,24 +66,10 @@ def spans_mask(n_frames: int, n_markers: int, spans) -> np.ndarray:
 
 def fit_rigid_body(layout: np.ndarray, measured: np.ndarray, visible: np.ndarray):
     """Batched weighted Kabsch fit of ``layout`` (k, 3) to ``measured`` (F, k, 3) using the
-    ``visible`` (F, k) markers. Returns ``(R, t, valid)``: ``R`` (F, 3, 3), ``t`` (F, 3) with
-    ``measured ≈ R layout + t``; ``valid`` where at least 3 markers were seen."""
-    w = visible.astype(float)
-    nv = w.sum(axis=1)
-    valid = nv >= 3
-    den = np.maximum(nv, 1.0)[:, None]
-    meas = np.where(visible[..., None], measured, 0.0)
-    c_l = (w @ layout) / den
-    c_m = np.einsum("fk,fkj->fj", w, meas) / den
-    H = np.einsum("fk,fki,fkj->fij", w, layout[None] - c_l[:, None], meas - c_m[:, None])
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(np.swapaxes(Vt, 1, 2) @ np.swapaxes(U, 1, 2)))
-    D = np.broadcast_to(np.eye(3), H.shape).copy()
-    D[:, 2, 2] = np.where(d == 0, 1.0, d)
-    R = np.swapaxes(Vt, 1, 2) @ D @ np.swapaxes(U, 1, 2)
-    R[~valid] = np.eye(3)
-    t = c_m - np.einsum("fij,fj->fi", R, c_l)
-    return R, t, valid
+    ``visible`` (F, k) markers (:func:`pipeline.geometry.fit_rigid_transforms`). Returns
+    ``(R, t, valid)``: ``R`` (F, 3, 3), ``t`` (F, 3) with ``measured ≈ R layout + t``; ``valid``
+    where at least 3 markers were seen."""
+    return fit_rigid_transforms(layout, measured, visible)
 
 
 def _swap_events(body: RigidBody, n_frames: int, cfg: Mocap, fps: float, rng) -> list[Event]:

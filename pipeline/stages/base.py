@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from pipeline.geometry import (closest_points_of_lines, invert_transform, make_transform, rodrigues,
+from pipeline.geometry import (closest_points_of_lines, fit_rigid_transforms, invert_transform, make_transform, rodrigues,
                                transform_points, unit)
 from pipeline.stages.clean import lowpass
 
@@ -111,25 +111,11 @@ def _plate(plane: np.ndarray, holes: np.ndarray, b: float, up: np.ndarray):
 
 
 def _kabsch(layout: np.ndarray, measured: np.ndarray, seen: np.ndarray):
-    """Batched weighted Kabsch: ``measured ≈ R · layout + t`` per sample over the ``seen``
-    markers. ``layout`` ``(k, 3)``, ``measured`` ``(N, k, 3)``, ``seen`` ``(N, k)``.
-    Returns ``T`` ``(N, 4, 4)`` (layout frame in the world; NaN with fewer than 3 seen)."""
-    w = seen.astype(float)
-    nv = w.sum(axis=1)
-    den = np.maximum(nv, 1.0)[:, None]
-    meas = np.where(seen[..., None], measured, 0.0)
-    c_l = (w @ layout) / den
-    c_m = np.einsum("nk,nkj->nj", w, meas) / den
-    H = np.einsum("nk,nki,nkj->nij", w, layout[None] - c_l[:, None], meas - c_m[:, None])
-    U, S, Vt = np.linalg.svd(H)
-    V, Ut = np.swapaxes(Vt, 1, 2), np.swapaxes(U, 1, 2)
-    d = np.sign(np.linalg.det(V @ Ut))
-    D = np.broadcast_to(np.eye(3), H.shape).copy()
-    D[:, 2, 2] = np.where(d == 0, 1.0, d)
-    R = V @ D @ Ut
-    t = c_m - np.einsum("nij,nj->ni", R, c_l)
+    """``T`` ``(N, 4, 4)`` of the layout frame in the world per sample (batched Kabsch,
+    :func:`pipeline.geometry.fit_rigid_transforms`); NaN with fewer than 3 usable markers."""
+    R, t, valid = fit_rigid_transforms(layout, measured, seen)
     T = make_transform(R, t)
-    T[(nv < 3) | (S[:, 1] <= 1e-9 * np.maximum(S[:, 0], 1e-300))] = np.nan
+    T[~valid] = np.nan
     return T
 
 
