@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 
 from pipeline import dualbase as db
 from pipeline.errors import InputError
@@ -65,6 +65,10 @@ def write_table(path: Path, tab: pd.DataFrame, fmt: str = "%.17g") -> Path:
 def test_noise_free_lengths_give_the_point_exactly(seed):
     rng = np.random.default_rng(seed)
     p, t, L, _ = one_point(rng, n=int(rng.integers(4, 15)))
+    s = np.linalg.svd(t - t.mean(axis=0), compute_uv=False)
+    # random draws of 4 teach points can be nearly coplanar (seen: 0.9 mm out of plane over
+    # 0.5 m); the mirror-ambiguity check then rightly refuses them — this test is about the rest
+    assume(s[2] > 0.02 * s[0])
     np.testing.assert_allclose(db.multilaterate_linear(t, L), p, atol=1e-9)
     fit = db.multilaterate(t, L)
     np.testing.assert_allclose(fit.point, p, atol=1e-12)

@@ -89,3 +89,32 @@ def test_rerun_is_cached_and_a_change_reruns_downstream_only(small, capsys):
     assert not any(k.startswith(("session/rsa", "session/circles", "dataset/RSA/identify", "dataset/GEO/identify",
                                  "dataset/P1/identify")) for k in ran)
     assert "dataset/RSA/validate" in ran  # validated on grid
+
+
+def test_check_reports_a_mocap_recording(small):
+    root, _ = small
+    out = subprocess.run([sys.executable, "-m", "pipeline", "check", "rsa", "circles", "--raw", str(root / "raw"),
+                          "--reports", str(root / "reports/check")], capture_output=True, text=True)
+    assert out.returncode in (0, 1), out.stderr
+    assert "clock sync (t_robot = offset + (1 + drift)·t_mocap)" in out.stdout
+    assert "| marker Base:Marker1 |" in out.stdout and "Joint-range coverage" in out.stdout
+    assert (root / "reports/check/rsa.md").exists() and (root / "reports/check/circles_coverage.png").exists()
+    # the clock offset reported equals the truth within a millisecond
+    import yaml
+    truth = yaml.safe_load((root / "raw/_truth/sessions/rsa.yaml").read_text())
+    line = next(l for l in out.stdout.splitlines() if l.startswith("- clock sync"))
+    offset = float(line.split("): offset ")[1].split(" s")[0])
+    true_offset = truth["clock"]["offset"]
+    assert abs(offset - true_offset) < 1e-3
+
+
+def test_dualbase_runs_as_a_dag_stage(tmp_path):
+    from pathlib import Path
+    import yaml
+    ex = Path(__file__).resolve().parent.parent / "configs/examples/dualbase"
+    cfg = {"datasets": {"cell": {"method": "dualbase", "dualbase_config": str(ex / "dualbase.yaml")}}}
+    (tmp_path / "pipeline.yaml").write_text(yaml.safe_dump(cfg))
+    code = run_pipeline(config=tmp_path / "pipeline.yaml", raw=tmp_path / "raw", processed=tmp_path / "processed",
+                        reports=tmp_path / "reports", verbose=False)
+    assert code == 0
+    assert (tmp_path / "reports/cell/report.md").exists() and (tmp_path / "processed/cell/points.parquet").exists()

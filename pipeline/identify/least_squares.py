@@ -28,8 +28,9 @@ from pipeline.kinematics.model import RobotModel
 
 LENGTH_PARAMS = ("a", "d")
 # a step beyond these from the start is not a calibration but a diverged fit
-MAX_LENGTH_STEP = 0.02       # m
-MAX_ANGLE_STEP = np.radians(5.0)
+MAX_LENGTH_STEP = 0.01       # m, DH lengths
+MAX_ANGLE_STEP = np.radians(3.0)   # DH angles
+MAX_TOOL_STEP = 0.05         # m: a tool point moving further means the tool definition is wrong
 MIN_REDUNDANCY = 3           # residuals per estimated unknown below which a fit is not trusted
 
 
@@ -76,6 +77,7 @@ class Identification:
     success: bool = True
     message: str = ""
     warnings: list[str] = field(default_factory=list)
+    std_inflation: float = 1.0            # variance factor for correlated residuals
 
     @property
     def trusted(self) -> bool:
@@ -90,11 +92,6 @@ def nominal_socket_centres(model: RobotModel, meas: Measurements) -> np.ndarray:
     p = p if p.ndim == 2 else p[:, 0]
     S = int(meas.socket.max()) + 1
     return np.array([p[meas.socket == s].mean(axis=0) for s in range(S)])
-
-
-def _length_like(name: str) -> bool:
-    return (name.rstrip("0123456789") in LENGTH_PARAMS or name.startswith("tool")
-            or name in ("base_tx", "base_ty", "base_tz"))
 
 
 def _scale_pin(model: RobotModel, candidates: list[str]) -> str | None:
@@ -161,6 +158,14 @@ class _Problem:
         self._cache = (key, r, Jf)
         return r, Jf
 
+    def point_residual_vectors(self, full) -> np.ndarray:
+        """``(N, k, 3)`` unweighted point residual vectors (NaN where missing)."""
+        xm, c = self.split(full)
+        p = tool_points(self.start.with_parameter_vector(xm), self.meas.q).reshape(len(self.meas.q), -1, 3)
+        if self.meas.kind == "mocap":
+            return p - self.meas.points
+        return p[:, :1] - c[self.meas.socket][:, None]
+
     def point_residuals(self, full) -> np.ndarray:
         xm, c = self.split(full)
         p = tool_points(self.start.with_parameter_vector(xm), self.meas.q)
@@ -171,16 +176,9 @@ class _Problem:
 
 
 # ----------------------------------------------------------------------------------- API
-def prepare(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bool = False,
-            rtol: float = RTOL, point_sigma: float = 1e-4, distance_sigma: float = 1e-5,
-            socket_init: np.ndarray | None = None):
-    """The problem, its starting vector (model ‖ sockets) and the identifiability analysis at
-    the start: which parameters are estimated and which are fixed, and why (METHOD.md §5)."""
+def _forced(start: RobotModel, meas: Measurements, fix, identify_base: bool) -> dict[str, str]:
+    """Parameters fixed before any data analysis, each with its reason (METHOD.md §5)."""
     names = start.parameter_names()
-    prob = _Problem(start, meas, point_sigma, distance_sigma)
-    S = prob.S
-    sockets0 = (socket_init if socket_init is not None else nominal_socket_centres(start, meas)) if S else np.zeros((0, 3))
-    full0 = np.concatenate([prob.x_model0, np.asarray(sockets0, float).ravel()])
     unknown = [nm for nm in fix if nm not in names]
     if unknown:
         raise ValueError(f"unknown parameters to fix: {unknown}")
@@ -204,17 +202,36 @@ def prepare(start: RobotModel, meas: Measurements, *, fix=(), identify_base: boo
     elif not identify_base:
         for nm in base:
             forced.setdefault(nm, "base frame given by the measurement (frame: base)")
-    _, J0 = prob.evaluate(full0)
+    return forced
+
+
+def _analyse_at(prob: "_Problem", full: np.ndarray, names, forced, rtol) -> Identifiability:
+    _, J = prob.evaluate(full)
     preferred = [nm for nm in names if nm.startswith(("tool", "base_"))]
-    ident = analyse(J0[:, : prob.P], names, nuisance=J0[:, prob.P:] if S else None,
-                    rtol=rtol, forced_fixed=forced, preferred=preferred)
+    return analyse(J[:, : prob.P], names, nuisance=J[:, prob.P:] if prob.S else None,
+                   rtol=rtol, forced_fixed=forced, preferred=preferred)
+
+
+def prepare(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bool = False,
+            rtol: float = RTOL, point_sigma: float = 1e-4, distance_sigma: float = 1e-5,
+            socket_init: np.ndarray | None = None):
+    """The problem, its starting vector (model ‖ sockets) and the identifiability analysis at
+    the start: which parameters are estimated and which are fixed, and why (METHOD.md §5)."""
+    names = start.parameter_names()
+    prob = _Problem(start, meas, point_sigma, distance_sigma)
+    S = prob.S
+    sockets0 = (socket_init if socket_init is not None else nominal_socket_centres(start, meas)) if S else np.zeros((0, 3))
+    full0 = np.concatenate([prob.x_model0, np.asarray(sockets0, float).ravel()])
+    forced = _forced(start, meas, fix, identify_base)
+    ident = _analyse_at(prob, full0, names, forced, rtol)
     return prob, full0, ident
 
 
 def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bool = False,
              loss: str = "linear", f_scale: float | None = None, point_sigma: float = 1e-4,
              distance_sigma: float = 1e-5, max_nfev: int = 200, method: str | None = None,
-             rtol: float = RTOL, socket_init: np.ndarray | None = None) -> Identification:
+             rtol: float = RTOL, socket_init: np.ndarray | None = None,
+             refine: bool = True) -> Identification:
     """Least-squares identification of the identifiable parameters [4.5].
 
     ``start``: the starting (nominal) model, also the values of fixed parameters. ``fix``:
@@ -222,7 +239,12 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     (mocap data in a world frame). ``loss``: ``linear`` (Levenberg–Marquardt) or a robust loss
     of :func:`scipy.optimize.least_squares` (``soft_l1``, ``huber``, ``cauchy``; trust region)
     with ``f_scale`` in metres. ``point_sigma`` / ``distance_sigma``: the 1σ of a point and of a
-    known distance (they weight the two kinds of residual).
+    known distance (they weight the two kinds of residual). ``refine``: re-analyse the
+    identifiability at the solution and solve again when more parameters are identifiable there.
+
+    Standard deviations: ``s² (JᵀJ)⁻¹`` inflated by ``(1 + ρ)/(1 − ρ)`` where ρ is the lag-1
+    autocorrelation of the point residuals in sample order — time-correlated errors (socket
+    play, slow drift) carry less information than independent ones (``std_inflation``).
     """
     t0 = time.perf_counter()
     names = start.parameter_names()
@@ -231,33 +253,43 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
                                  socket_init=socket_init)
     S = prob.S
     r0, _ = prob.evaluate(full0)
-    free_idx = np.array([names.index(nm) for nm in ident.kept] + list(range(prob.P, prob.P + 3 * S)), int)
-
-    def full_of(x):
-        f = full0.copy()
-        f[free_idx] = x
-        return f
-
-    def fun(x):
-        return prob.evaluate(full_of(x))[0]
-
-    def jac(x):
-        return prob.evaluate(full_of(x))[1][:, free_idx]
-
-    meth = method or ("lm" if loss == "linear" else "trf")
     n_rows = len(r0)
-    if meth == "lm" and n_rows < len(free_idx):
-        meth = "trf"
+    meth = method or ("lm" if loss == "linear" else "trf")
     kwargs = {} if loss == "linear" else {"loss": loss, "f_scale": (f_scale or 3 * point_sigma) / point_sigma}
-    sol = least_squares(fun, full0[free_idx], jac=jac, method=meth, x_scale="jac", max_nfev=max_nfev,
-                        xtol=1e-12, ftol=1e-12, gtol=1e-12, **kwargs)
-    full = full_of(sol.x)
+
+    def solve(kept, x_start):
+        free_idx = np.array([names.index(nm) for nm in kept] + list(range(prob.P, prob.P + 3 * S)), int)
+
+        def full_of(x):
+            f = x_start.copy()
+            f[free_idx] = x
+            return f
+
+        m = "trf" if meth == "lm" and n_rows < len(free_idx) else meth
+        sol = least_squares(lambda x: prob.evaluate(full_of(x))[0], x_start[free_idx],
+                            jac=lambda x: prob.evaluate(full_of(x))[1][:, free_idx], method=m,
+                            x_scale="jac", max_nfev=max_nfev, xtol=1e-12, ftol=1e-12, gtol=1e-12, **kwargs)
+        return sol, full_of(sol.x), free_idx
+
+    sol, full, free_idx = solve(ident.kept, full0)
+    nfev = int(sol.nfev)
+    if refine:
+        # the start (nominal) model's special geometry — exactly perpendicular or coincident
+        # axes — can hide parameters that the real robot makes identifiable: re-analyse at the
+        # solution and, if more parameters are identifiable there, solve again from it
+        again = _analyse_at(prob, full, names, _forced(start, meas, fix, identify_base), rtol)
+        if set(again.kept) > set(ident.kept):
+            sol2, full2, idx2 = solve(again.kept, full)
+            nfev += int(sol2.nfev)
+            if sol2.status > 0 and sol2.cost <= sol.cost:
+                sol, full, free_idx, ident = sol2, full2, idx2, again
     r, J = prob.evaluate(full)
     Jfree = J[:, free_idx]
     dof = max(n_rows - len(free_idx), 1)
     s2 = float(r @ r) / dof
+    inflation = _correlation_inflation(prob.point_residual_vectors(full))
     try:
-        cov = s2 * np.linalg.inv(Jfree.T @ Jfree)
+        cov = inflation * s2 * np.linalg.inv(Jfree.T @ Jfree)
     except np.linalg.LinAlgError:
         cov = np.full((len(free_idx), len(free_idx)), np.nan)
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
@@ -276,13 +308,29 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
         identifiability=ident, residuals=res, sockets=c.copy() if S else None,
         socket_names=meas.socket_names, socket_std=sd[ident.rank:].reshape(S, 3) if S else None,
         rms_start=float(np.sqrt(np.nanmean(res0 ** 2))), rms=float(np.sqrt(np.nanmean(res ** 2))),
-        n_samples=len(meas.q), nfev=int(sol.nfev), seconds=time.perf_counter() - t0,
-        success=bool(sol.status > 0), message=str(sol.message))
+        n_samples=len(meas.q), nfev=nfev, seconds=time.perf_counter() - t0,
+        success=bool(sol.status > 0), message=str(sol.message), std_inflation=inflation)
     out.warnings.extend(check_plausible(start, model, ident, out))
     if n_rows < MIN_REDUNDANCY * len(free_idx):
         out.warnings.append(f"untrusted: too few measurements ({n_rows} residuals for {len(free_idx)} unknowns, "
                             f"fewer than {MIN_REDUNDANCY}× redundancy): the fit can match them without being right")
     return out
+
+
+def _correlation_inflation(res: np.ndarray, cap: float = 100.0) -> float:
+    """Variance inflation ``(1 + ρ)/(1 − ρ)`` for residuals with lag-1 autocorrelation ρ > 0
+    along the sample order (an AR(1) model of correlated errors); 1 for independent ones."""
+    r = res.reshape(len(res), -1)
+    ok = np.isfinite(r).all(axis=1)
+    a, b = r[:-1], r[1:]
+    both = ok[:-1] & ok[1:]
+    den = float(np.sum(r[ok] ** 2))
+    if both.sum() < 10 or den <= 0:
+        return 1.0
+    rho = float(np.sum(a[both] * b[both]) / den)
+    if rho <= 0:
+        return 1.0
+    return float(min((1 + rho) / max(1 - rho, 1e-9), cap))
 
 
 def check_plausible(start: RobotModel, model: RobotModel, ident: Identifiability, res: Identification) -> list[str]:
@@ -291,12 +339,17 @@ def check_plausible(start: RobotModel, model: RobotModel, ident: Identifiability
     if not res.success:
         msgs.append(f"untrusted: the optimiser did not converge ({res.message})")
     d = dict(zip(start.parameter_names(), model.parameter_vector() - start.parameter_vector()))
-    big = [f"{nm} moved {v * 1e3:+.1f} mm" for nm, v in d.items() if _length_like(nm) and nm.startswith(("a", "d", "tool"))
-           and abs(v) > MAX_LENGTH_STEP]
+    dh = lambda nm: nm.rstrip("0123456789") in ("a", "d", "alpha", "theta")
+    big = [f"{nm} moved {v * 1e3:+.1f} mm" for nm, v in d.items()
+           if dh(nm) and nm.startswith(("a", "d")) and not nm.startswith("alpha") and abs(v) > MAX_LENGTH_STEP]
     big += [f"{nm} moved {np.degrees(v):+.2f}°" for nm, v in d.items()
             if nm.startswith(("alpha", "theta")) and abs(v) > MAX_ANGLE_STEP]
     if big:
-        msgs.append("untrusted: implausible parameter steps from nominal (" + ", ".join(big[:4]) + ")")
+        msgs.append("untrusted: implausible DH parameter steps from nominal (" + ", ".join(big[:4])
+                    + f"; limits {MAX_LENGTH_STEP * 1e3:.0f} mm, {np.degrees(MAX_ANGLE_STEP):.0f}°)")
+    tool = [f"{nm} {v * 1e3:+.1f} mm" for nm, v in d.items() if nm.startswith("tool") and abs(v) > MAX_TOOL_STEP]
+    if tool:
+        msgs.append("tool point far from its nominal (" + ", ".join(tool[:3]) + "): check the tool definition")
     if res.rms > res.rms_start * (1 + 1e-9) and res.rms > 1e-9:
         msgs.append("untrusted: the fit made the residuals worse than the start model")
     if ident.condition_number > 1e8:
