@@ -31,6 +31,8 @@ LENGTH_PARAMS = ("a", "d")
 MAX_LENGTH_STEP = 0.01       # m, DH lengths
 MAX_ANGLE_STEP = np.radians(3.0)   # DH angles
 MAX_TOOL_STEP = 0.05         # m: a tool point moving further means the tool definition is wrong
+REFINE_LENGTH_STD = 5e-4    # m: a parameter added by the second pass must be this well determined …
+REFINE_ANGLE_STD = np.radians(0.05)   # … rad
 MIN_REDUNDANCY = 3           # residuals per estimated unknown below which a fit is not trusted
 
 
@@ -277,11 +279,18 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
         # the start (nominal) model's special geometry — exactly perpendicular or coincident
         # axes — can hide parameters that the real robot makes identifiable: re-analyse at the
         # solution and, if more parameters are identifiable there, solve again from it
+        # — but only when the parameters it adds are well determined (1σ below 0.5 mm / 0.05°
+        # with the correlation-inflated covariance): with noisy data such weakly identifiable
+        # directions would slide, by tens of mm, to fit the noise
         again = _analyse_at(prob, full, names, _forced(start, meas, fix, identify_base), rtol)
-        if set(again.kept) > set(ident.kept):
+        added = [nm for nm in again.kept if nm not in ident.kept]
+        if added and set(again.kept) > set(ident.kept):
             sol2, full2, idx2 = solve(again.kept, full)
             nfev += int(sol2.nfev)
-            if sol2.status > 0 and sol2.cost <= sol.cost:
+            sd2 = _std(prob, full2, idx2, n_rows)
+            ok = all(sd2[again.kept.index(nm)] < (REFINE_ANGLE_STD if nm.startswith(("alpha", "theta", "base_r"))
+                                                  else REFINE_LENGTH_STD) for nm in added)
+            if sol2.status > 0 and sol2.cost <= sol.cost and ok:
                 sol, full, free_idx, ident = sol2, full2, idx2, again
     r, J = prob.evaluate(full)
     Jfree = J[:, free_idx]
@@ -315,6 +324,18 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
         out.warnings.append(f"untrusted: too few measurements ({n_rows} residuals for {len(free_idx)} unknowns, "
                             f"fewer than {MIN_REDUNDANCY}× redundancy): the fit can match them without being right")
     return out
+
+
+def _std(prob: "_Problem", full: np.ndarray, free_idx: np.ndarray, n_rows: int) -> np.ndarray:
+    """1σ of the free unknowns at ``full`` (residual covariance, correlation-inflated)."""
+    r, J = prob.evaluate(full)
+    Jf = J[:, free_idx]
+    s2 = float(r @ r) / max(n_rows - len(free_idx), 1)
+    f = _correlation_inflation(prob.point_residual_vectors(full))
+    try:
+        return np.sqrt(np.clip(np.diag(f * s2 * np.linalg.inv(Jf.T @ Jf)), 0, None))
+    except np.linalg.LinAlgError:
+        return np.full(len(free_idx), np.inf)
 
 
 def _correlation_inflation(res: np.ndarray, cap: float = 100.0) -> float:
