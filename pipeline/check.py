@@ -14,13 +14,14 @@ from pipeline.identify.validation import joint_coverage
 from pipeline.io.files import atomic_path, atomic_write_text
 from pipeline.stages.session import load_session, session_model
 
-DEFAULT_COVERAGE_THRESHOLD = 0.5   # fraction of each joint's range; see benchmarks/coverage.py
+DEFAULT_COVERAGE_THRESHOLD = 0.7   # pooled dataset, fraction of each joint's range (benchmarks/coverage.py)
+SESSION_MIN_COVERAGE = 0.1         # one session: a joint below this barely moved
 MIN_VISIBILITY = 0.9
 
 
 def coverage_threshold(catalog) -> tuple[float, str]:
     """The warning threshold measured by ``benchmarks/coverage.py`` when it has run, else the default."""
-    f = catalog.reports / "benchmarks" / "coverage.json"
+    f = C.benchmarks_dir() / "coverage.json"
     try:
         value = float(json.loads(f.read_text())["coverage_threshold_for_0_1mm"])
         return value, f"measured by benchmarks/coverage.py ({f})"
@@ -97,34 +98,74 @@ def check_session(catalog, session: str, out_dir: Path) -> tuple[list[str], list
             warns += [f"clock sync: {w}" for w in res.warnings]
             if not res.ok and not res.warnings:
                 warns.append(f"clock sync quality is low (correlation {res.correlation:.3f})")
-    frac, hist = joint_coverage(q, model.q_min, model.q_max)
-    thr, why = coverage_threshold(catalog)
-    lines += ["", f"Joint-range coverage (warning below {100 * thr:.0f} %, {why}):", "",
-              "| joint | min | max | covered |", "|---|---|---|---|"]
-    for j, name in enumerate(model.joint_names):
-        lines.append(f"| {name} | {np.degrees(q[:, j].min()):.1f}° | {np.degrees(q[:, j].max()):.1f}° | {100 * frac[j]:.0f} % |")
-    if spec.kind in ("sphere", "random"):
-        poor = [model.joint_names[j] for j in range(model.n_joints) if frac[j] < thr]
-        if poor:
-            warns.append(f"poor joint coverage (< {100 * thr:.0f} % of the range): {', '.join(poor)}")
+    lines += coverage_lines(model, q, SESSION_MIN_COVERAGE, "one session; the pooled dataset threshold is "
+                            "checked with `pipeline check <dataset>`", warns if spec.kind in ("sphere", "random") else [])
     png = out_dir / f"{session}_coverage.png"
+    frac, hist = joint_coverage(q, model.q_min, model.q_max)
     coverage_plot(model.joint_names, hist, frac, png, f"{session}: joint coverage")
     lines += ["", f"![coverage]({png.name})", ""]
     lines += ["## Warnings", ""] + ([f"- {w}" for w in warns] or ["- none"])
     return lines, warns
 
 
+def coverage_lines(model, q, threshold: float, why: str, warns: list[str]) -> list[str]:
+    """The joint-range coverage table; joints below ``threshold`` are appended to ``warns``."""
+    frac, _ = joint_coverage(q, model.q_min, model.q_max)
+    lines = ["", f"Joint-range coverage (warning below {100 * threshold:.0f} %: {why}):", "",
+             "| joint | min | max | covered |", "|---|---|---|---|"]
+    for j, name in enumerate(model.joint_names):
+        lines.append(f"| {name} | {np.degrees(q[:, j].min()):.1f}° | {np.degrees(q[:, j].max()):.1f}° | {100 * frac[j]:.0f} % |")
+    poor = [model.joint_names[j] for j in range(model.n_joints) if frac[j] < threshold]
+    if poor:
+        warns.append(f"poor joint coverage (< {100 * threshold:.0f} % of the range): {', '.join(poor)}")
+    return lines
+
+
+def check_dataset(catalog, cfg, name: str, out_dir: Path) -> tuple[list[str], list[str]]:
+    """Pooled joint coverage of a dataset's sessions against the measured threshold."""
+    from pipeline.io.joint_logs import read_joints
+    from pipeline.io.static_table import read_static
+
+    spec = cfg.datasets[name]
+    qs, model = [], None
+    for s in spec.sessions:
+        ss = load_session(catalog, s)
+        model = session_model(ss)
+        src = read_static(ss.table, catalog.session_dir(s), model.joint_names) if ss.kind == "static" else \
+            read_joints(ss.joints, catalog.session_dir(s), model.joint_names)
+        qs.append(src.q)
+    q = np.vstack(qs)
+    warns: list[str] = []
+    thr, why = coverage_threshold(catalog)
+    lines = [f"# Dataset check: {name}", "", f"- method {spec.method}, {len(spec.sessions)} sessions, {len(q)} samples"]
+    lines += coverage_lines(model, q, thr, why, warns)
+    frac, hist = joint_coverage(q, model.q_min, model.q_max)
+    png = out_dir / f"{name}_coverage.png"
+    coverage_plot(model.joint_names, hist, frac, png, f"{name}: pooled joint coverage")
+    lines += ["", f"![coverage]({png.name})", "", "## Warnings", ""] + ([f"- {w}" for w in warns] or ["- none"])
+    return lines, warns
+
+
 @click.command(name="check")
 @click.argument("sessions", nargs=-1, required=True)
 @click.option("--raw", type=click.Path(path_type=Path), default=None, help="Raw sessions folder (default raw/).")
+@click.option("--config", type=click.Path(path_type=Path), default=None,
+              help="Pipeline config, for dataset names (default configs/pipeline.yaml).")
 @click.option("--reports", type=click.Path(path_type=Path), default=None, help="Where the check reports go (default reports/check/).")
-def check_command(sessions, raw, reports):
-    """Check recordings without identifying anything; exit 1 when there are warnings."""
-    cat = C.Catalog.default(raw=raw, reports=reports if reports is None else Path(reports).parent)
+def check_command(sessions, raw, config, reports):
+    """Check recordings (session names) or a dataset's pooled joint coverage (dataset names)
+    without identifying anything; exit 1 when there are warnings."""
+    from pipeline.config import PipelineFile, load_yaml
+
+    cat = C.Catalog.default(raw=raw, config=config, reports=reports if reports is None else Path(reports).parent)
     out_dir = Path(reports) if reports else cat.reports / "check"
+    cfg = load_yaml(PipelineFile, cat.config) if cat.config.exists() else PipelineFile()
     any_warn = False
     for s in sessions:
-        lines, warns = check_session(cat, s, out_dir)
+        if s in cfg.datasets:
+            lines, warns = check_dataset(cat, cfg, s, out_dir)
+        else:
+            lines, warns = check_session(cat, s, out_dir)
         atomic_write_text(out_dir / f"{s}.md", "\n".join(lines) + "\n")
         click.echo("\n".join(lines))
         click.echo(f"(written to {out_dir / (s + '.md')})\n")
