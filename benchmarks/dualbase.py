@@ -11,6 +11,8 @@ import json
 import time
 from pathlib import Path
 
+from _common import ROOT  # noqa: F401  (puts the repository first on sys.path)
+
 import numpy as np
 
 from pipeline import dualbase as db
@@ -20,7 +22,7 @@ from pipeline.io.files import atomic_write_text
 NOISE_MM = (0.0, 0.05, 0.1, 0.2, 0.5)
 TRIALS = 20
 NOMINAL = db.nominal_points(0.45, 0.15, 0.30)
-OUT = Path("reports/benchmarks/dualbase.json")
+OUT = ROOT / "reports" / "benchmarks" / "dualbase.json"
 
 
 def truth(rng):
