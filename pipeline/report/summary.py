@@ -1,7 +1,15 @@
-"""Markdown reports (DESIGN.md §6): ``reports/summary.md`` (every model × every validation set,
-thesis-table layout, a verdict per dataset) and ``reports/<dataset>/report.md`` (parameters with
-Δ and 1σ, identifiability, validation, plots)."""
+"""Markdown reports (DESIGN.md §6; how to read them: ``docs/reports.md``): ``reports/summary.md`` (every
+model × every validation set in the thesis-table layout, one verdict line per dataset, the
+models, the failures) and ``reports/<dataset>/report.md`` (identifiability, parameter
+correlation, joint coverage, parameters with Δ and 1σ, validation, plots).
+
+Every number comes from the validate payloads and ``processed/results/*.parquet`` (positions
+and errors in mm with 3 decimals, parameters in mm / degrees with 4); the figures are drawn by
+:mod:`pipeline.report.plots`."""
 from __future__ import annotations
+
+import os
+import time
 
 import numpy as np
 import pandas as pd
@@ -9,21 +17,44 @@ import pandas as pd
 from pipeline.identify.validation import repetition_stats
 from pipeline.io.files import atomic_write_text
 from pipeline.io.parquet import read_parquet, write_parquet
+from pipeline.report import plots as P
 
 MM = 1e3
+MAX_PAIRS = 25            # strongly correlated pairs listed in a report
+FIGURES = {"errors": "errors.png", "residuals": "residuals.png", "correlation": "correlation.png",
+           "coverage": "coverage.png", "tool_path": "tool_path.png"}
 
 
 def _fmt(v, digits=3) -> str:
-    return "—" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.{digits}f}"
+    if v is None:
+        return "—"
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return str(v)
+    return f"{v:.{digits}f}" if np.isfinite(v) else "—"
+
+
+def _g(v) -> str:
+    """A condition number (3 significant digits) or a rank; ``—`` when unknown."""
+    if v is None or (isinstance(v, float) and not np.isfinite(v)):
+        return "—"
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
 
 
 def md_table(header: list[str], rows: list[list]) -> list[str]:
     out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    out += ["| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |" for r in rows]
     return out
 
 
+def _pooled(models: list[dict]) -> dict | None:
+    return next((m for m in models if m["label"] == "pooled"), models[0] if models else None)
+
+
+# --------------------------------------------------------------------------- summary.md
 def validation_rows(stats: pd.DataFrame) -> list[str]:
+    """The validation matrix, one table per validation set (thesis layout, mm)."""
     lines = []
     for entry, g in stats.groupby("validation", sort=False):
         lines += ["", f"### Validation on `{entry}` (position error, mm)", ""]
@@ -50,107 +81,126 @@ def repetition_table(stats: pd.DataFrame) -> list[str]:
     return lines
 
 
-def verdict(ds: str, models: list[dict], stats: pd.DataFrame) -> str:
-    pooled = next((m for m in models if m["label"] == "pooled"), models[0] if models else None)
+def improvements(ds: str, label: str, stats: pd.DataFrame) -> list[dict]:
+    """Per validation set: nominal mean, the model's mean and the factor k = nominal / model."""
+    nom = stats[stats.dataset == "nominal"].set_index("validation")
+    mine = stats[(stats.dataset == ds) & (stats.model == label)]
+    out = []
+    for _, r in mine.iterrows():
+        entry = r["validation"]
+        if entry in nom.index and np.isfinite(r["mean"]) and r["mean"] > 0:
+            out.append({"entry": entry, "nominal": nom.loc[entry, "mean"], "model": r["mean"],
+                        "k": nom.loc[entry, "mean"] / r["mean"]})
+    return out
+
+
+def _word(k: float) -> str:
+    return "improved" if k > 1.05 else ("unchanged" if k > 0.95 else "WORSE")
+
+
+def verdict(ds: str, models: list[dict], stats: pd.DataFrame, own: set | frozenset = frozenset(),
+            link: str | None = None, method: str | None = None) -> str:
+    """One line: the pooled model against the nominal — on one validation set its factor, on
+    several how many improved, the range of factors and the best and worst set; ``own``: sets
+    that are (partly) the dataset's own data, marked; or why the model is not trusted."""
+    head = f"- **{ds}**" + (f" — [report]({link})" if link else "")
+    pooled = _pooled(models)
     if pooled is None:
-        return f"- **{ds}**: no model"
+        return f"{head}: no model"
+    meth = method or pooled.get("method", "")
+    if method and pooled.get("method") and pooled["method"] != method:
+        meth = f"{method}, {pooled['method']}"
     untrusted = [w for w in pooled.get("warnings", []) if w.startswith("untrusted")]
     if untrusted:
-        return f"- **{ds}**: not trusted — {untrusted[0]}"
-    parts = []
-    nom = stats[stats.dataset == "nominal"].set_index("validation")
-    mine = stats[(stats.dataset == ds) & (stats.model == pooled["label"])].set_index("validation")
-    for entry in mine.index:
-        if entry in nom.index and mine.loc[entry, "mean"] > 0:
-            k = nom.loc[entry, "mean"] / mine.loc[entry, "mean"]
-            word = "improved" if k > 1.05 else ("unchanged" if k > 0.95 else "WORSE")
-            parts.append(f"{word} ×{k:.2f} on {entry} ({nom.loc[entry, 'mean'] * MM:.3f} → "
-                         f"{mine.loc[entry, 'mean'] * MM:.3f} mm mean)")
+        return f"{head} ({meth}): **not trusted** — {untrusted[0]}"
+    imp = improvements(ds, pooled["label"], stats)
+
+    def one(i):
+        tag = " (own data)" if i["entry"] in own else ""
+        return f"`{i['entry']}`{tag} {i['nominal'] * MM:.3f} → {i['model'] * MM:.3f} mm (×{i['k']:.2f})"
+
+    if not imp:
+        text = "no validation set shared with the nominal"
+    elif len(imp) == 1:
+        text = f"{_word(imp[0]['k'])} ×{imp[0]['k']:.2f} on `{imp[0]['entry']}`" + \
+               (" (own data)" if imp[0]["entry"] in own else "") + \
+               f" ({imp[0]['nominal'] * MM:.3f} → {imp[0]['model'] * MM:.3f} mm mean)"
+    else:
+        ks = [i["k"] for i in imp]
+        words = [_word(k) for k in ks]
+        best, worst = imp[int(np.argmax(ks))], imp[int(np.argmin(ks))]
+        counts = ", ".join(f"{w} on {words.count(w)}" for w in ("WORSE", "unchanged", "improved") if w in words)
+        text = (f"{counts} of {len(imp)} validation sets (×{min(ks):.2f} … ×{max(ks):.2f}, mean error); "
+                f"best {one(best)}, worst {one(worst)}")
     doubt = [w for w in pooled.get("warnings", []) if not w.startswith("untrusted")]
-    tail = f"; note: {doubt[0]}" if doubt else ""
-    return f"- **{ds}** ({pooled.get('method', '')}): " + ("; ".join(parts) or "no common validation set") + tail
+    tail = f"; note: {doubt[0]}" + (f" (+{len(doubt) - 1} more)" if len(doubt) > 1 else "") if doubt else ""
+    return f"{head} ({meth}): {text}{tail}"
 
 
-def dataset_report(catalog, ds: str, models: list[dict], stats: pd.DataFrame) -> str:
-    lines = [f"# Dataset {ds}", ""]
+def _n_parameters(catalog, ds: str, label: str, model: dict) -> int | None:
+    params = _parameters(catalog, ds)
+    if not params.empty:
+        n = int((params.model == label).sum())
+        if n:
+            return n
+    n = len(model.get("free") or []) + len(model.get("fixed") or {})
+    return n or None
+
+
+_PARAMS: dict = {}
+
+
+def _parameters(catalog, ds: str) -> pd.DataFrame:
+    """``<ds>_parameters.parquet`` (cached per file version within a process)."""
+    f = catalog.results_file(f"{ds}_parameters")
     try:
-        params, _ = read_parquet(catalog.results_file(f"{ds}_parameters"))
-    except FileNotFoundError:
-        params = pd.DataFrame()
-    for m in models:
-        lines += [f"## Model `{m['label']}`", "",
-                  f"- method: {m.get('method')}, samples used: {m.get('samples')} of {m.get('samples_available')}",
-                  f"- residual RMS: {_fmt(m.get('rms_start', np.nan) * MM)} mm (start) → {_fmt(m.get('rms', np.nan) * MM)} mm",
-                  f"- identifiability: rank {m.get('rank')}, condition number {m.get('condition_number', float('nan')):.3g}",
-                  f"- exported: `{m.get('model_yaml')}`, `{m.get('model_urdf')}`"]
-        for w in m.get("warnings", []):
-            lines.append(f"- **warning**: {w}")
-        if m.get("sockets"):
-            for nm, c in zip(m.get("socket_names", []), m["sockets"]):
-                lines.append(f"- socket {nm}: ({c[0] * MM:.3f}, {c[1] * MM:.3f}, {c[2] * MM:.3f}) mm")
-        fixed = m.get("fixed", {})
-        if fixed:
-            lines += ["", "Fixed parameters:", ""]
-            lines += [f"- `{k}`: {v}" for k, v in fixed.items()]
-        if not params.empty:
-            p = params[params.model == m["label"]]
-            rows = []
-            for _, r in p.iterrows():
-                ang = r.parameter.startswith(("alpha", "theta", "base_r"))
-                f = np.degrees(1.0) if ang else MM
-                unit = "°" if ang else "mm"
-                rows.append([r.parameter, unit, _fmt(r.nominal * f, 4), _fmt(r.identified * f, 4),
-                             _fmt(r.delta * f, 4), _fmt(r["std"] * f if r["std"] is not None and np.isfinite(r["std"]) else None, 4),
-                             r.status])
-            lines += ["", "Parameters (Δ = identified − nominal; 1σ from the residual covariance):", ""]
-            lines += md_table(["parameter", "unit", "nominal", "identified", "Δ", "1σ", "status"], rows)
-        lines.append("")
-    sub = stats[stats.dataset.isin([ds, "nominal"])]
-    lines += validation_rows(sub)
-    lines += ["", "![errors](errors.png)", ""]
-    return "\n".join(lines) + "\n"
+        key = (str(f), os.stat(f).st_mtime_ns)
+    except OSError:
+        return pd.DataFrame()
+    if key not in _PARAMS:
+        if len(_PARAMS) > 64:
+            _PARAMS.clear()
+        _PARAMS[key] = read_parquet(f)[0]
+    return _PARAMS[key]
 
 
-def error_plot(catalog, ds: str, path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    frames = []
-    for name in (ds, "nominal"):
-        f = catalog.results_file(f"{name}_errors")
-        if f.exists():
-            frames.append(read_parquet(f)[0])
-    if not frames:
-        return
-    df = pd.concat(frames)
-    df = df[(df.model.isin(["pooled", "nominal"]))]
-    entries = list(dict.fromkeys(df.validation))
-    fig, axes = plt.subplots(1, max(len(entries), 1), figsize=(5 * max(len(entries), 1), 3.6), squeeze=False)
-    for ax, entry in zip(axes[0], entries):
-        g = df[df.validation == entry]
-        hi = np.nanpercentile(g.error * MM, 99.5) if len(g) else 1.0
-        for (dname, model), gg in g.groupby(["dataset", "model"]):
-            ax.hist(gg.error * MM, bins=40, range=(0, hi), alpha=0.6,
-                    label=f"{'nominal' if dname == 'nominal' else ds} (mean {gg.error.mean() * MM:.3f} mm)")
-        ax.set_xlabel("position error [mm]")
-        ax.set_ylabel("samples")
-        ax.set_title(f"{ds}: validation on {entry}")
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    from pipeline.io.files import atomic_path
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+def _method(ctx, ds: str, model: dict) -> str:
+    spec = ctx.config.datasets.get(ds) if ctx is not None else None
+    return spec.method if spec is not None else model.get("method", "")
 
 
-def write_reports(ctx, task, *records):
-    """The report task: summary.md, every dataset's report.md, the summary table."""
-    cat = ctx.catalog
-    ok = [r["payload"] for r in records if r["status"] in ("ran", "cached")]
-    failed = [r for r in records if r["status"] not in ("ran", "cached")]
-    stats = pd.DataFrame([row for p in ok for row in p["stats"]])
-    models = {p["dataset"]: p.get("models", []) for p in ok if p["dataset"] != "nominal"}
+def models_table(ctx, models: dict[str, list[dict]]) -> list[str]:
+    rows = []
+    for ds, ms in models.items():
+        p = _pooled(ms)
+        if p is None:
+            continue
+        n = _n_parameters(ctx.catalog, ds, p["label"], p)
+        reps = sum(m["label"] != p["label"] for m in ms)
+        rank = "—" if p.get("rank") is None else f"{p['rank']}" + (f" / {n}" if n else "")
+        rows.append([ds, _method(ctx, ds, p), "pooled" + (f" + {reps} repetitions" if reps else ""),
+                     f"{p.get('samples')} / {p.get('samples_available')}", rank, _g(p.get("condition_number")),
+                     "yes" if p.get("trusted", True) else "**no**", f"[report]({ds}/report.md)"])
+    return md_table(["dataset", "method", "models", "samples used / available", "rank / parameters",
+                     "condition number", "trusted", "report"], rows)
+
+
+def _failed_name(rec: dict) -> str:
+    parts = rec["key"].split("/")
+    return parts[1] if len(parts) > 2 and parts[0] == "dataset" else rec["key"]
+
+
+def _own_sets(ctx, ds: str) -> set:
+    from pipeline.datasets import validation_sessions
+
+    spec = ctx.config.datasets.get(ds)
+    if spec is None:
+        return set()
+    mine = set(spec.sessions)
+    return {e for e in ctx.config.validation if mine & set(validation_sessions(ctx, e))}
+
+
+def summary_markdown(ctx, models: dict[str, list[dict]], stats: pd.DataFrame, failed: list[dict]) -> str:
     lines = ["# Calibration summary", "",
              "Every model (nominal included) on every validation set: position error ‖e_p‖ per "
              "sample, mean / std / max in mm. Closed-chain sets: distance of each ball position from "
@@ -159,18 +209,446 @@ def write_reports(ctx, task, *records):
              "known in that frame — the nominal one and those identified in a closed chain — are scored after "
              "the best rigid (6-dof) registration of their base on each set, and models calibrated with another "
              "tool (the ball) also get this set's tool offset fitted (3 per point), so that the score is the "
-             "robot's accuracy; models identified from mocap are scored with their own base and tool.",
-             "", "## Verdicts", ""]
+             "robot's accuracy; models identified from mocap are scored with their own base and tool.", ""]
+    names = [_failed_name(r) for r in failed]
+    if failed:
+        lines += [f"**FAILED: {', '.join(names)}** ({len(failed)} of {len(failed) + len(models)} datasets) — "
+                  "no model or no validation for "
+                  f"{'them' if len(failed) > 1 else 'it'}; the cause is under [Failed](#failed).", ""]
+    lines += ["## Verdicts", "",
+              "The pooled model of each dataset against the nominal model: ×k = nominal mean error / "
+              "model mean error on a validation set; *own data*: the set shares sessions with the dataset "
+              "(not a held-out test).", ""]
     for ds, ms in models.items():
-        lines.append(verdict(ds, ms, stats))
-    for r in failed:
-        lines.append(f"- **{r['key']}**: {r['status']} — {r.get('error', '')}")
+        lines.append(verdict(ds, ms, stats, own=_own_sets(ctx, ds), link=f"{ds}/report.md",
+                             method=_method(ctx, ds, _pooled(ms) or {})))
+    for r, nm in zip(failed, names):
+        lines.append(f"- **{nm}**: **FAILED** — `{r['key']}` {r['status']}: {r.get('error', '')}")
+    if models:
+        lines += ["", "## Models", "", "The pooled model of each dataset (details in its report).", ""]
+        lines += models_table(ctx, models)
     if not stats.empty:
         lines += ["", "## Validation matrix"] + validation_rows(stats) + repetition_table(stats)
-        write_parquet(stats, cat.results_file("summary"), units={"mean": "m", "std": "m", "max": "m", "rms": "m"})
-    atomic_write_text(cat.summary_file(), "\n".join(lines) + "\n")
+    if failed:
+        lines += ["", "## Failed", "",
+                  "A skipped validation's cause is its upstream task's error (printed by `pipeline run`).", ""]
+        lines += md_table(["dataset", "task", "status", "error"],
+                          [[nm, f"`{r['key']}`", r["status"], (r.get("error") or "").splitlines()[0] if r.get("error") else ""]
+                           for r, nm in zip(failed, names)])
+    return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------- report.md
+def _rel(path, start) -> str:
+    try:
+        return os.path.relpath(path, start)
+    except (TypeError, ValueError):
+        return str(path)
+
+
+def identifiability_table(models: list[dict], catalog, ds: str) -> list[str]:
+    rows = []
+    for m in models:
+        n = _n_parameters(catalog, ds, m["label"], m)
+        rank = "—" if m.get("rank") is None else f"{m['rank']}" + (f" / {n}" if n else "")
+        rows.append([m["label"], f"{m.get('samples')} / {m.get('samples_available')}",
+                     f"{_fmt(m.get('rms_start', np.nan) * MM)} → {_fmt(m.get('rms', np.nan) * MM)}", rank,
+                     _g(m.get("condition_number")), len(m.get("fixed") or {}),
+                     "yes" if m.get("trusted", True) else "**no**", len(m.get("warnings") or [])])
+    return md_table(["model", "samples used / available", "residual RMS start → end [mm]", "rank / parameters",
+                     "condition number", "fixed", "trusted", "warnings"], rows)
+
+
+def axes_section(models: list[dict]) -> list[str]:
+    """The geometric method's joint-axis fits (its identifiability: no Jacobian, one circle fit
+    per joint; ``axes`` of its payload, also in ``<dataset>_axes.parquet``)."""
+    pooled = _pooled(models)
+    axes = (pooled or {}).get("axes") or []
+    if not axes:
+        return []
+    deg = np.degrees(1.0)
+    rows = [[a.get("joint"), a.get("n_points"), _fmt(a.get("residual_rms", np.nan) * MM), _fmt(a.get("arc", np.nan) * deg, 1),
+             f"{100 * a['coverage']:.0f} %" if a.get("coverage") is not None else "—",
+             _fmt(a.get("direction_std", np.nan) * deg, 4), _fmt(a.get("position_std", np.nan) * MM),
+             a.get("dh_kind", ""), ", ".join(a.get("flags") or []) or "—"] for a in axes]
+    return ["", "Geometric method: no identification Jacobian; each joint axis is a circle fit of the tool "
+            "points while that joint moves alone. Per axis (1σ of the fitted direction and position):", ""] + \
+        md_table(["joint", "points", "circle residual RMS [mm]", "arc [°]", "of range", "direction 1σ [°]",
+                  "position 1σ [mm]", "DH", "flags"], rows)
+
+
+def fixed_section(models: list[dict]) -> list[str]:
+    pooled = _pooled(models)
+    fixed = (pooled or {}).get("fixed") or {}
+    if not fixed:
+        return []
+    lines = ["", f"Parameters fixed at nominal in the `{pooled['label']}` model (not identifiable from these "
+             "data, or fixed by the config), and why:", ""]
+    lines += md_table(["parameter", "reason"], [[f"`{k}`", v] for k, v in fixed.items()])
+    others = [m for m in models if m is not pooled]
+    if others:
+        same = [m["label"] for m in others if set(m.get("fixed") or {}) == set(fixed)]
+        diff = [m for m in others if set(m.get("fixed") or {}) != set(fixed)]
+        lines.append("")
+        if same:
+            lines.append(f"- {', '.join(same)}: the same parameters fixed")
+        for m in diff:
+            f = set(m.get("fixed") or {})
+            extra, less = sorted(f - set(fixed)), sorted(set(fixed) - f)
+            parts = ([f"also fixes {', '.join(f'`{x}`' for x in extra)}"] if extra else []) + \
+                    ([f"identifies {', '.join(f'`{x}`' for x in less)}"] if less else [])
+            lines.append(f"- {m['label']}: {'; '.join(parts)}")
+    return lines
+
+
+def warnings_section(models: list[dict]) -> list[str]:
+    seen: dict[str, list[str]] = {}
+    for m in models:
+        for w in m.get("warnings") or []:
+            seen.setdefault(w, []).append(m["label"])
+    if not seen:
+        return []
+    return ["", "Warnings:", ""] + [f"- **{', '.join(labels)}**: {w}" for w, labels in seen.items()]
+
+
+def strong_pairs(names: list[str], corr, threshold: float = P.STRONG_CORRELATION) -> list[tuple[str, str, float]]:
+    """Parameter pairs with |ρ| > ``threshold``, strongest first."""
+    c = np.asarray(corr, float)
+    if c.ndim != 2 or c.shape[0] != len(names) or not len(names):
+        return []
+    i, j = np.triu_indices(len(names), 1)
+    r = c[i, j]
+    sel = np.flatnonzero(np.isfinite(r) & (np.abs(r) > threshold))
+    sel = sel[np.argsort(-np.abs(r[sel]), kind="stable")]
+    return [(names[i[s]], names[j[s]], float(r[s])) for s in sel]
+
+
+def correlation_section(models: list[dict], figs: dict) -> list[str]:
+    pooled = _pooled(models)
+    lines = ["", "### Parameter correlation", ""]
+    names, corr = (pooled or {}).get("free") or [], (pooled or {}).get("correlation") or []
+    c = np.asarray(corr, float)
+    if not len(names) or c.shape != (len(names), len(names)) or not np.isfinite(c).any():
+        why = "the method has no covariance" if names else "no identified parameters with a covariance"
+        return lines + [f"Not available for this model ({why})."]
+    lines += [f"Correlation of the {len(names)} identified parameters of the `{pooled['label']}` model, from the "
+              "residual covariance (σ² (JᵀJ)⁻¹). |ρ| near 1: the data hardly separate the two parameters — "
+              "their errors compensate each other.", ""]
+    if "correlation" in figs:
+        lines += [f"![parameter correlation]({figs['correlation']})", ""]
+    pairs = strong_pairs(names, c)
+    if not pairs:
+        return lines + [f"No pair with |ρ| > {P.STRONG_CORRELATION:g}."]
+    lines += [f"{len(pairs)} strongly correlated pair(s), |ρ| > {P.STRONG_CORRELATION:g}:", ""]
+    lines += md_table(["parameter", "parameter", "ρ"], [[f"`{a}`", f"`{b}`", f"{r:+.3f}"] for a, b, r in pairs[:MAX_PAIRS]])
+    if len(pairs) > MAX_PAIRS:
+        lines.append(f"\n… and {len(pairs) - MAX_PAIRS} more (see the figure).")
+    return lines
+
+
+def coverage_section(cov: dict | None, figs: dict) -> list[str]:
+    lines = ["", "## Joint coverage", ""]
+    if cov is None:
+        return lines + ["Not available (no joint samples)."]
+    model, frac = cov["model"], cov["frac"]
+    lines += [f"All {cov['n']} joint samples of the dataset's sessions (the identification uses "
+              "the spread subset counted in *samples used*), as a percentage per bin of each joint's range "
+              "(thesis Fig. 4.7). *Covered*: share of the range's bins that hold a sample.", ""]
+    if "coverage" in figs:
+        lines += [f"![joint coverage]({figs['coverage']})", ""]
+    rows = []
+    for j, nm in enumerate(model.joint_names):
+        f, unit = P.joint_unit(model.joint_types[j])
+        seen = np.isfinite(cov["lo"][j]) and np.isfinite(cov["hi"][j])
+        rows.append([nm, unit, f"{model.q_min[j] * f:.1f} … {model.q_max[j] * f:.1f}",
+                     f"{cov['lo'][j] * f:.1f} … {cov['hi'][j] * f:.1f}" if seen else "—", f"{100 * frac[j]:.0f} %"])
+    return lines + md_table(["joint", "unit", "limits", "visited", "covered"], rows)
+
+
+def parameter_rows(p: pd.DataFrame) -> list[list]:
+    rows = []
+    for _, r in p.iterrows():
+        f, unit = _unit(r.parameter)
+        sd = r["std"]
+        rows.append([r.parameter, unit, _fmt(r.nominal * f, 4), _fmt(r.identified * f, 4), _fmt(r.delta * f, 4),
+                     _fmt(sd * f if sd is not None and np.isfinite(sd) else None, 4), r.status])
+    return rows
+
+
+def _unit(parameter: str) -> tuple[float, str]:
+    return (np.degrees(1.0), "°") if parameter.startswith(("alpha", "theta", "base_r")) else (MM, "mm")
+
+
+PARAM_HEADER = ["parameter", "unit", "nominal", "identified", "Δ", "1σ", "status"]
+
+
+def parameters_section(catalog, ds: str, models: list[dict]) -> list[str]:
+    params = _parameters(catalog, ds)
+    if params.empty:
+        return []
+    pooled = _pooled(models)
+    lines = ["", "## Parameters", "",
+             "Δ = identified − nominal; 1σ from the residual covariance; lengths in mm, angles in degrees.", ""]
+    p = params[params.model == pooled["label"]]
+    lines += [f"### Model `{pooled['label']}`", ""] + md_table(PARAM_HEADER, parameter_rows(p))
+    others = [m["label"] for m in models if m is not pooled and (params.model == m["label"]).any()]
+    if others:
+        free = params.status == "identified"
+        delta = params[free].pivot_table(index="parameter", columns="model", values="delta", sort=False)
+        labels = [pooled["label"]] + others
+        rows = []
+        for nm in [x for x in p.parameter if x in delta.index]:
+            f, unit = _unit(nm)
+            vals = {lab: delta.loc[nm, lab] * f if lab in delta.columns else np.nan for lab in labels}
+            reps = np.array([vals[lab] for lab in others], float)
+            reps = reps[np.isfinite(reps)]
+            rows.append([nm, unit] + [_fmt(vals[lab], 4) for lab in labels]
+                        + [_fmt(np.std(reps, ddof=1) if len(reps) > 1 else np.nan, 4)])
+        lines += ["", f"### Δ per model ({', '.join(others)})", "",
+                  "Δ of every parameter identified by some model (— where that model fixed it); *spread*: "
+                  "standard deviation of Δ over the other models (the repeatability over repetitions).", ""]
+        lines += md_table(["parameter", "unit", pooled["label"]] + others + ["spread"], rows)
+        for label in others:
+            lines += ["", f"<details><summary>Model <code>{label}</code>: full parameter table</summary>", ""]
+            lines += md_table(PARAM_HEADER, parameter_rows(params[params.model == label])) + ["", "</details>"]
+    return lines
+
+
+def sockets_section(models: list[dict]) -> list[str]:
+    rows = [[m["label"], nm, *(f"{v * MM:.3f}" for v in c)]
+            for m in models if m.get("sockets") for nm, c in zip(m.get("socket_names") or [], m["sockets"])]
+    if not rows:
+        return []
+    return ["", "### Socket centres (base frame, mm)", ""] + md_table(["model", "socket", "x", "y", "z"], rows)
+
+
+def report_validation(ds: str, stats: pd.DataFrame) -> list[str]:
+    lines = []
+    sub = stats[stats.dataset.isin([ds, "nominal"])]
+    for entry, g in sub.groupby("validation", sort=False):
+        nom = g[g.dataset == "nominal"]["mean"]
+        ref = float(nom.iloc[0]) if len(nom) else np.nan
+        lines += ["", f"### Validation on `{entry}` (position error, mm)", ""]
+        rows = [[r["dataset"], r["model"], r["n"], _fmt(r["mean"] * MM), _fmt(r["std"] * MM), _fmt(r["max"] * MM),
+                 f"×{ref / r['mean']:.2f}" if np.isfinite(ref) and r["mean"] > 0 else "—"] for _, r in g.iterrows()]
+        lines += md_table(["dataset", "model", "samples", "mean", "std", "max", "nominal / model"], rows)
+    return lines
+
+
+FIGURE_TEXT = {
+    "errors": ("error distributions", "Per validation set, the share of samples per error bin (log-spaced bins: "
+               "the nominal and the calibrated errors differ by orders of magnitude); dashed: the means."),
+    "residuals": ("residuals along the validation sessions", "Per-sample error along each validation set's "
+                  "sessions (back to back, dotted separators); a long session is drawn as its binned mean with a "
+                  "min–max band. Structure over time (drift, one bad stretch) shows here, not in the tables."),
+    "tool_path": ("measured vs nominal vs calibrated tool positions", "Thesis Fig. 4.10: top, the measured tool "
+                  "position (green) and the two models' predictions per coordinate; bottom, prediction − measurement."),
+}
+
+
+def dataset_report(catalog, ds: str, models: list[dict], stats: pd.DataFrame, figs: dict | None = None,
+                   extra: dict | None = None) -> str:
+    """``reports/<ds>/report.md``. ``figs``: figure key → PNG file name (in the report's folder);
+    ``extra``: ``verdict`` line, ``method``, ``sessions``, ``coverage`` data, ``tool_path`` set,
+    ``notes``."""
+    figs, extra = figs or {}, extra or {}
+    out_dir = catalog.report_dir(ds)
+    sessions = extra.get("sessions") or []
+    lines = [f"# Dataset {ds}", "", "[← summary](../summary.md)", ""]
+    if extra.get("method") or sessions:
+        lines.append(f"- method: {extra.get('method', '')}" + (f"; {len(sessions)} session(s): "
+                     f"{', '.join(f'`{s}`' for s in sessions)}" if sessions else ""))
+    if extra.get("verdict"):
+        lines.append("- verdict: " + extra["verdict"].split(":", 1)[-1].strip() if ":" in extra["verdict"] else extra["verdict"])
+    lines.append("- models: " + ", ".join(f"[`{m['label']}`]({_rel(m['model_yaml'], out_dir)})"
+                                         for m in models if m.get("model_yaml")))
+    lines += ["", "## Identifiability", "",
+              "Rank of the column-scaled identification Jacobian (SVD / pivoted QR) against the number of "
+              "parameters; the condition number is that of the identified columns.", ""]
+    lines += identifiability_table(models, catalog, ds)
+    lines += axes_section(models)
+    lines += fixed_section(models) + warnings_section(models)
+    lines += correlation_section(models, figs)
+    lines += sockets_section(models)
+    lines += coverage_section(extra.get("coverage"), figs)
+    lines += parameters_section(catalog, ds, models)
+    lines += ["", "## Validation", "", "Every model of this dataset and the nominal one on every validation set; "
+              "*nominal / model*: the improvement factor."]
+    lines += report_validation(ds, stats)
+    reps = repetition_table(stats[stats.dataset == ds]) if not stats.empty else []
+    lines += [x.replace("## Over", "### Over") for x in reps]
+    for key in ("errors", "residuals", "tool_path"):
+        if key in figs:
+            title, text = FIGURE_TEXT[key]
+            if key == "tool_path" and extra.get("tool_path"):
+                title += f" on `{extra['tool_path']}`"
+            lines += ["", f"### Plot: {title}", "", text, "", f"![{title}]({figs[key]})"]
+    if extra.get("notes"):
+        lines += ["", "## Notes", ""] + [f"- {n}" for n in extra["notes"]]
+    return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------- figures of a dataset
+def _entry_errors(df: pd.DataFrame, entry: str, label: str) -> pd.DataFrame:
+    return df[(df.validation == entry) & (df.model == label)]
+
+
+def _residual_axis(catalog, g: pd.DataFrame, times: dict):
+    """x of each per-sample error of one (validation set, model): the sessions' clocks back to
+    back (or sample indices when a session has none), and the session starts."""
+    parts, bounds, offset, use_time = [], [], 0.0, True
+    counts = g.groupby("session", sort=False, observed=True).size()
+    sessions = list(counts.index)
+    for s in sessions:
+        key = (s, int(counts[s]))
+        if key not in times:
+            times[key] = P.sample_times(catalog, s, int(counts[s]))
+        use_time &= times[key] is not None
+    for s in sessions:
+        n = int(counts[s])
+        x = times[(s, n)] if use_time else np.arange(n, dtype=float)
+        bounds.append((offset, s))
+        parts.append(offset + x)
+        span = float(x[-1]) if len(x) else 0.0
+        offset += span + max(0.02 * span, 1.0)
+    xlabel = "time in session [s] (sessions back to back)" if use_time else "validation sample (sessions back to back)"
+    return (np.concatenate(parts) if parts else np.array([])), bounds, xlabel
+
+
+def dataset_figures(ctx, ds: str, models: list[dict], nominal_entry: dict | None, errors: dict,
+                    caches: dict, renderer: P.Renderer) -> dict:
+    """Gather what a dataset's figures show and hand them to ``renderer`` (keys ``(ds, figure)``);
+    returns ``extra`` for :func:`dataset_report` (notes, coverage, the tool-path set)."""
+    from pipeline.datasets import validation_sessions
+
+    cat = ctx.catalog
+    out_dir = cat.report_dir(ds).resolve()
+    spec = ctx.config.datasets.get(ds)
+    sessions = list(spec.sessions) if spec is not None else []
+    pooled = _pooled(models)
+    extra = {"notes": [], "sessions": sessions}
+    nominal, mine = errors.get("nominal"), errors.get(ds)
+    label = pooled["label"] if pooled else None
+    entries = list(ctx.config.validation)
+
+    def submit(key, fn, *args):
+        renderer.submit((ds, key), fn, *args, out_dir / FIGURES[key])
+
+    # error distributions and residuals: nominal vs the pooled model
+    dist, resid = {}, {}
+    for entry in entries:
+        pair = {}
+        for name, df, lab in (("nominal", nominal, "nominal"), (f"{ds} {label}", mine, label)):
+            if df is not None and lab is not None:
+                g = _entry_errors(df, entry, lab)
+                if len(g):
+                    pair[name] = g
+        if not pair:
+            continue
+        dist[entry] = {k: g.error.to_numpy() for k, g in pair.items()}
+        xs = {k: _residual_axis(cat, g, caches.setdefault("times", {})) for k, g in pair.items()}
+        first = next(iter(xs.values()))
+        if all(len(x[0]) == len(first[0]) for x in xs.values()):
+            resid[entry] = {"x": first[0], "bounds": first[1], "xlabel": first[2], "models": dist[entry]}
+    if dist:
+        submit("errors", P.error_distributions, dist, f"{ds}: position error per validation set")
+    if resid:
+        submit("residuals", P.residuals, resid, f"{ds}: per-sample position error along the validation sessions")
+    # parameter correlation
+    names = (pooled or {}).get("free") or []
+    corr = np.asarray((pooled or {}).get("correlation") or [], float)
+    if len(names) > 1 and corr.shape == (len(names), len(names)) and np.isfinite(corr).any():
+        submit("correlation", P.correlation_heatmap, names, corr, f"{ds}: parameter correlation (pooled model)")
+    # joint coverage of the identification samples
+    if sessions:
+        try:
+            cov = P.dataset_coverage(cat, sessions, caches.setdefault("coverage", {}))
+            extra["coverage"] = cov
+            submit("coverage", P.joint_coverage_plot, P.joint_axes(cov["model"]), cov["hist"], cov["frac"],
+                   cov["groups"], f"{ds}: joint coverage of the identification samples (thesis Fig. 4.7)")
+        except Exception as exc:  # noqa: BLE001 - the report goes on without it
+            extra["notes"].append(f"joint coverage not computed: {type(exc).__name__}: {exc}")
+    # thesis Fig. 4.10 on a mocap validation set (a held-out one when there is one)
+    if pooled is not None and pooled.get("model_yaml"):
+        mocap = [e for e in entries if all(P.session_kind(cat, s) != "sphere" for s in validation_sessions(ctx, e))]
+        held_out = [e for e in mocap if not set(validation_sessions(ctx, e)) & set(sessions)]
+        entry = (held_out or mocap or [None])[0]
+        if entry is None:
+            extra["notes"].append("no mocap validation set: no tool-path figure (thesis Fig. 4.10)")
+        else:
+            try:
+                paths = P.tool_paths(cat, validation_sessions(ctx, entry), pooled,
+                                     nominal_entry or {"label": "nominal", "frame": "nominal"},
+                                     caches.setdefault("nominal_paths", {}))
+                extra["notes"] += _check_paths(paths, mine, nominal, entry, label)
+                pts = f" (tool point 1 of {paths['points']})" if paths.get("points", 1) > 1 else ""
+                submit("tool_path", P.tool_path_plot, paths,
+                       f"{ds}: tool position on validation set {entry}{pts}, in the frame of the measurements")
+                extra["tool_path"] = entry
+            except Exception as exc:  # noqa: BLE001
+                extra["notes"].append(f"tool-path figure not drawn: {type(exc).__name__}: {exc}")
+    return extra
+
+
+def _check_paths(paths: dict, mine, nominal, entry: str, label: str) -> list[str]:
+    """The drawn positions must be the scored ones: with one tool point, ‖calibrated − measured‖
+    is the validation error column (as the Rerun recording checks its error arrows)."""
+    if paths.get("points", 1) != 1:
+        return []
+    notes = []
+    for name, df, lab in (("calibrated", mine, label), ("nominal", nominal, "nominal")):
+        if df is None:
+            continue
+        scored = _entry_errors(df, entry, lab).error.to_numpy()
+        drawn = np.linalg.norm(paths[name] - paths["measured"], axis=1)
+        if scored.shape != drawn.shape or not np.allclose(drawn, scored, rtol=1e-6, atol=1e-9, equal_nan=True):
+            notes.append(f"**the {name} tool positions on `{entry}` differ from the validation errors** "
+                         "(the figure re-derives them: see `pipeline.report.plots.tool_paths`)")
+    return notes
+
+
+# --------------------------------------------------------------------------- the DAG task
+def write_reports(ctx, task, *records):
+    """The report task: summary.md, every dataset's report.md and figures, the summary table."""
+    cat = ctx.catalog
+    t0 = time.perf_counter()
+    ok = [r["payload"] for r in records if r["status"] in ("ran", "cached")]
+    failed = [r for r in records if r["status"] not in ("ran", "cached")]
+    order = {name: i for i, name in enumerate(ctx.config.datasets)}    # the config's order
+    ok.sort(key=lambda p: order.get(p["dataset"], len(order)))
+    failed.sort(key=lambda r: order.get(_failed_name(r), len(order)))
+    stats = pd.DataFrame([row for p in ok for row in p.get("stats", [])])
+    models = {p["dataset"]: p.get("models", []) for p in ok if p["dataset"] != "nominal"}
+    nominal_entry = next(((p.get("models") or [None])[0] for p in ok if p["dataset"] == "nominal"), None)
+    with P.Renderer() as renderer:        # its workers start while the data are read
+        if not stats.empty:
+            write_parquet(stats, cat.results_file("summary"), units={"mean": "m", "std": "m", "max": "m", "rms": "m"})
+        atomic_write_text(cat.summary_file(), summary_markdown(ctx, models, stats, failed))
+        errors = {"nominal": P.read_errors(cat, "nominal")}
+        caches: dict = {}
+        extras = {}
+        for ds, ms in models.items():
+            errors[ds] = P.read_errors(cat, ds)
+            extras[ds] = dataset_figures(ctx, ds, ms, nominal_entry, errors, caches, renderer)
+            del errors[ds]
+        t1 = time.perf_counter()
+        drawn = renderer.results()
+        parallel = renderer.parallel
     for ds, ms in models.items():
-        d = cat.report_dir(ds)
-        error_plot(cat, ds, d / "errors.png")
-        atomic_write_text(d / "report.md", dataset_report(cat, ds, ms, stats))
-    return {"datasets": list(models), "failed": [r["key"] for r in failed]}
+        extra = extras[ds]
+        figs = {}
+        for (d, key), (err, _) in drawn.items():
+            if d != ds:
+                continue
+            if err is None:
+                figs[key] = FIGURES[key]
+            else:
+                extra["notes"].append(f"figure `{FIGURES[key]}` not drawn: {err}")
+        extra.update(verdict=verdict(ds, ms, stats, own=_own_sets(ctx, ds)), method=_method(ctx, ds, _pooled(ms) or {}))
+        atomic_write_text(cat.report_dir(ds) / "report.md", dataset_report(cat, ds, ms, stats, figs, extra))
+    per_figure: dict[str, float] = {}
+    for (_, key), (_, sec) in drawn.items():
+        per_figure[key] = per_figure.get(key, 0.0) + sec
+    return {"datasets": list(models), "failed": [r["key"] for r in failed],
+            "seconds": {"data": round(t1 - t0, 3), "figures (wall)": round(time.perf_counter() - t1, 3),
+                        "drawing in workers" if parallel else "drawing": {k: round(v, 3) for k, v in per_figure.items()}}}

@@ -1,0 +1,597 @@
+"""The report figures (``reports/<dataset>/*.png``, described in ``docs/reports.md``).
+
+Two halves: the *data* functions read what a figure shows from ``processed/`` (per-sample
+errors, the identification joint samples, predicted and measured tool positions) and return
+plain arrays; the *figure* functions take those arrays and write one PNG each, headless
+(matplotlib's Agg canvas through :class:`matplotlib.figure.Figure`, never pyplot, so nothing is
+global and nothing needs a display), atomically (:func:`pipeline.io.files.atomic_path`).
+
+Units in the figures: mm for positions and errors, degrees for revolute joints (mm for
+prismatic ones). Colours as in the Rerun recordings: nominal orange, calibrated blue, measured
+green. Long series are reduced before drawing (binned mean with a min–max band) so that a figure
+costs the same for 80 samples as for 300 000.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.io.files import atomic_path
+
+MM = 1e3
+DPI = 90
+NOMINAL = "#eb8228"
+CALIBRATED = "#286edc"
+MEASURED = "#3cb44b"
+GROUP_COLORS = ("#286edc", "#e6194b", "#3cb44b", "#911eb4", "#f58231", "#42d4f4", "#808000", "#9a6324")
+MAX_LINE_POINTS = 1500     # a longer series is drawn as binned mean + min–max band …
+ENVELOPE_BINS = 600        # … over this many bins
+MAX_PATH_SAMPLES = 400     # samples drawn in the tool-path figure
+STRONG_CORRELATION = 0.9   # |ρ| above which a pair is "strongly correlated" (marked, listed)
+MAX_WORKERS = 2            # figure-drawing processes (PIPELINE_PLOT_WORKERS overrides; 0: draw here)
+STYLE = {"font.size": 8, "axes.titlesize": 9, "axes.labelsize": 8, "legend.fontsize": 7,
+         "xtick.labelsize": 7, "ytick.labelsize": 7, "axes.grid": True, "grid.alpha": 0.3,
+         "figure.titlesize": 10}
+
+
+# --------------------------------------------------------------------------- drawing in parallel
+def _usable_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:       # not on Linux
+        return os.cpu_count() or 1
+
+
+def _draw(fn, args) -> float:
+    t0 = time.perf_counter()
+    fn(*args)
+    return time.perf_counter() - t0
+
+
+class Renderer:
+    """Draws figure jobs ``(key, fn, *args)`` — ``fn`` a figure function of this module, the
+    output path its last argument — in worker processes while the caller goes on gathering data.
+
+    matplotlib costs ~20 ms per axes, nearly all of it Python holding the GIL, so threads do
+    not help. The workers are plain ``python -m pipeline.report.plots`` subprocesses (no
+    multiprocessing: nothing is forked from the pipeline's threaded process, no ``__main__`` is
+    re-imported, and they work inside daemonic dask workers too), started at construction so
+    that their matplotlib import overlaps the caller's data reading; jobs and results travel as
+    pickles over their stdin / stdout, one feeder thread per worker. With fewer than two usable
+    CPUs, with ``PIPELINE_PLOT_WORKERS=0`` or when no worker starts, the jobs are drawn in this
+    process. A job that raises yields its error message; a job whose worker dies while drawing
+    it is reported so (not retried here: it could take this process down too) and the other
+    jobs go on."""
+
+    def __init__(self, workers: int | None = None):
+        import queue
+        import threading
+
+        env = os.environ.get("PIPELINE_PLOT_WORKERS")
+        if workers is None:
+            workers = int(env) if env not in (None, "") else min(MAX_WORKERS, _usable_cpus())
+        self.jobs: queue.Queue = queue.Queue()
+        self.results_: dict = {}
+        self.local: list = []
+        self.lock = threading.Lock()
+        self.threads = []
+        for _ in range(workers if workers >= 2 else 0):
+            proc = _start_worker()
+            if proc is None:
+                break
+            t = threading.Thread(target=self._feed, args=(proc,), daemon=True)
+            t.start()
+            self.threads.append(t)
+
+    @property
+    def parallel(self) -> bool:
+        return bool(self.threads)
+
+    def submit(self, key, fn, *args) -> None:
+        args = tuple(str(Path(a).resolve()) if isinstance(a, Path) else a for a in args)  # workers' cwd may differ
+        if self.threads:
+            self.jobs.put((key, fn, args))
+        else:
+            self.local.append((key, fn, args))
+
+    def _feed(self, proc) -> None:
+        import pickle
+
+        try:
+            ready = pickle.load(proc.stdout) == "ready"      # the worker has imported matplotlib
+        except Exception:  # noqa: BLE001
+            ready = False
+        if not ready:            # it did not start: the other workers (or this process) draw
+            self._close(proc)
+            return
+        try:
+            while True:
+                job = self.jobs.get()
+                if job is None:
+                    break
+                try:
+                    pickle.dump(job, proc.stdin)
+                    proc.stdin.flush()
+                    key, err, seconds = pickle.load(proc.stdout)
+                except Exception as exc:  # noqa: BLE001 - it died drawing this job: not retried here
+                    with self.lock:
+                        self.results_[job[0]] = (f"the drawing process died ({type(exc).__name__}, exit code "
+                                                 f"{proc.poll()})", 0.0)
+                    break
+                with self.lock:
+                    self.results_[key] = (err, seconds)
+        finally:
+            self._close(proc)
+
+    @staticmethod
+    def _close(proc) -> None:
+        with contextlib.suppress(Exception):
+            proc.stdin.close()
+        with contextlib.suppress(Exception):
+            proc.wait(timeout=10)
+        if proc.poll() is None:
+            proc.kill()
+
+    def results(self) -> dict:
+        """key → ``(error message or None, seconds)``, once every job is done."""
+        for _ in self.threads:
+            self.jobs.put(None)
+        for t in self.threads:
+            t.join()
+        self.threads = []
+        while not self.jobs.empty():          # left behind by dead workers
+            job = self.jobs.get()
+            if job is not None:
+                self.local.append(job)
+        for key, fn, args in self.local:
+            try:
+                self.results_[key] = (None, _draw(fn, args))
+            except Exception as exc:  # noqa: BLE001 - one figure must not cost the report
+                self.results_[key] = (f"{type(exc).__name__}: {exc}", 0.0)
+        out, self.results_, self.local = self.results_, {}, []
+        return out
+
+    def close(self) -> None:
+        if self.threads:
+            self.results()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _start_worker():
+    import subprocess
+    import sys
+
+    root = str(Path(__file__).resolve().parents[2])
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([root] + [p for p in [os.environ.get("PYTHONPATH")] if p]),
+               OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", MPLBACKEND="Agg")
+    try:
+        return subprocess.Popen([sys.executable, "-m", "pipeline.report.plots"], stdin=subprocess.PIPE,
+                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env)
+    except OSError:
+        return None
+
+
+def _worker_main() -> None:
+    """``python -m pipeline.report.plots``: draw pickled jobs from stdin, answer on stdout."""
+    import pickle
+    import sys
+
+    out = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)                          # stray prints must not corrupt the answers
+    import matplotlib.backends.backend_agg  # noqa: F401 - imported before the first job arrives
+    import matplotlib.figure  # noqa: F401
+
+    pickle.dump("ready", out)
+    out.flush()
+    inp = sys.stdin.buffer
+    while True:
+        try:
+            key, fn, args = pickle.load(inp)
+        except EOFError:
+            return
+        try:
+            answer = (key, None, _draw(fn, args))
+        except Exception as exc:  # noqa: BLE001
+            answer = (key, f"{type(exc).__name__}: {exc}", 0.0)
+        pickle.dump(answer, out)
+        out.flush()
+
+
+# --------------------------------------------------------------------------- drawing helpers
+@contextlib.contextmanager
+def figure(path, width: float, height: float, margins=(0.7, 0.2, 0.55, 0.55), gaps=(0.6, 0.6), **subplots):
+    """``(fig, axes)`` with ``axes`` a 2-D array; on exit the figure is written to ``path`` (PNG).
+
+    The layout is fixed (``margins`` left, right, bottom, top and ``gaps`` between columns and
+    rows, in inches): matplotlib's automatic layouts draw the figure several times and cost more
+    than the drawing itself."""
+    import matplotlib
+    from matplotlib.figure import Figure
+
+    left, right, bottom, top = margins
+    rows, cols = subplots.get("nrows", 1), subplots.get("ncols", 1)
+    aw = (width - left - right - gaps[0] * (cols - 1)) / cols
+    ah = (height - bottom - top - gaps[1] * (rows - 1)) / rows
+    with matplotlib.rc_context(STYLE):
+        fig = Figure(figsize=(width, height))
+        fig.subplots_adjust(left=left / width, right=1 - right / width, bottom=bottom / height,
+                            top=1 - top / height, wspace=gaps[0] / aw, hspace=gaps[1] / ah)
+        axes = fig.subplots(squeeze=False, **subplots)
+        yield fig, axes
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=DPI)
+
+
+def envelope(x: np.ndarray, y: np.ndarray, bins: int = ENVELOPE_BINS):
+    """``(x_mid, mean, lo, hi)`` of ``y`` over ``bins`` equal-count bins of ``x`` (NaNs ignored)."""
+    edges = np.linspace(0, len(x), bins + 1).astype(int)
+    xm, mean, lo, hi = (np.full(bins, np.nan) for _ in range(4))
+    for i, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+        seg = y[a:b]
+        seg = seg[np.isfinite(seg)]
+        if b > a:
+            xm[i] = x[(a + b - 1) // 2]
+        if len(seg):
+            mean[i], lo[i], hi[i] = seg.mean(), seg.min(), seg.max()
+    return xm, mean, lo, hi
+
+
+def series(ax, x, y, color, label, marker=None, lw=1.0):
+    """A line (with markers when short), or its binned mean and min–max band when long."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if len(x) <= MAX_LINE_POINTS:
+        ax.plot(x, y, color=color, lw=lw, marker=marker, ms=2.5, label=label)
+        return
+    xm, mean, lo, hi = envelope(x, y)
+    ax.fill_between(xm, lo, hi, color=color, alpha=0.25, lw=0)
+    ax.plot(xm, mean, color=color, lw=lw, label=f"{label} (binned mean, band min–max)")
+
+
+def joint_unit(joint_type: str) -> tuple[float, str]:
+    """Factor and unit to show a joint value: degrees for revolute, mm for prismatic joints."""
+    return (MM, "mm") if joint_type == "prismatic" else (np.degrees(1.0), "°")
+
+
+# --------------------------------------------------------------------------- data
+def read_errors(catalog, name: str):
+    """``processed/results/<name>_errors.parquet`` (empty frame when missing)."""
+    import pandas as pd
+
+    from pipeline.io.parquet import read_parquet
+
+    f = catalog.results_file(f"{name}_errors")
+    return read_parquet(f)[0] if f.exists() else pd.DataFrame(columns=["model", "validation", "session", "sample", "error"])
+
+
+def session_kind(catalog, session: str) -> str:
+    from pipeline.report.rerun_rec import session_spec
+
+    return session_spec(catalog, session).kind
+
+
+def sample_times(catalog, session: str, n: int) -> np.ndarray | None:
+    """Time (s from the first sample) of each of the ``n`` per-sample errors of a validation
+    session: the joint log's clock for sphere sessions, the middle of each static window for
+    mocap sessions (``n`` = windows × tool points); ``None`` when the session has no clock."""
+    import pandas as pd
+
+    kind = session_kind(catalog, session)
+    try:
+        if kind == "sphere":
+            t = pd.read_parquet(catalog.stage_file(session, "joints"), columns=["time"])["time"].to_numpy()
+        elif kind in ("random", "grid"):
+            w = pd.read_parquet(catalog.stage_file(session, "segment"), columns=["start_time", "end_time"])
+            t = 0.5 * (w.start_time.to_numpy() + w.end_time.to_numpy())
+            if len(t) and n % len(t) == 0:
+                t = np.repeat(t, n // len(t))
+        else:
+            return None
+    except (OSError, KeyError, ValueError):
+        return None
+    if len(t) != n or not np.isfinite(t).all():
+        return None
+    return t - t[0]
+
+
+JOINT_SOURCES = {"sphere": ("joints", ""), "random": ("segment", "q."), "grid": ("segment", "q."),
+                 "circle": ("base", "q.")}
+
+
+def session_joints(catalog, session: str, names) -> np.ndarray:
+    """The joint samples a dataset identifies from in one session, ``(N, n)`` rad / m: the joint
+    log of a sphere session, the static windows of a random/grid session, the joint angles at
+    the mocap frames of a circle session, the poses of a static table."""
+    import pandas as pd
+
+    from pipeline.stages.session import read_static_table
+
+    kind = session_kind(catalog, session)
+    if kind == "static":
+        return read_static_table(catalog, session)[0]
+    stage, prefix = JOINT_SOURCES[kind]
+    cols = [prefix + nm for nm in names]
+    return pd.read_parquet(catalog.stage_file(session, stage), columns=cols).to_numpy()
+
+
+def dataset_coverage(catalog, sessions: list[str], cache: dict | None = None, bins: int = 20) -> dict:
+    """Joint-range coverage of every joint sample of the dataset's sessions
+    (:func:`pipeline.identify.validation.joint_coverage` per session, combined by counts, so a
+    session shared by several datasets is read once): ``model`` (the first session's nominal:
+    names, types, limits), ``n`` samples, ``frac`` and ``hist`` (% of all samples) as
+    ``joint_coverage`` returns them for all samples together, ``groups`` (socket point → its
+    sessions' histogram in % of all samples, when there are several points) and the visited
+    ``lo`` / ``hi`` per joint."""
+    from pipeline.identify.validation import joint_coverage
+    from pipeline.report.rerun_rec import nominal_model, session_spec
+
+    cache = {} if cache is None else cache
+    model = nominal_model(catalog, sessions[0])
+    counts: dict[str, np.ndarray] = {}
+    lo, hi, n = np.full(model.n_joints, np.inf), np.full(model.n_joints, -np.inf), 0
+    for s in sessions:
+        if s not in cache:
+            q = session_joints(catalog, s, model.joint_names)
+            _, h = joint_coverage(q, model.q_min, model.q_max, bins=bins)
+            cache[s] = (len(q), h * len(q) / 100.0, np.nanmin(q, axis=0, initial=np.inf),
+                        np.nanmax(q, axis=0, initial=-np.inf))
+        m, c, a, b = cache[s]
+        point = session_spec(catalog, s).point or ""
+        counts[point] = counts.get(point, 0) + c
+        lo, hi, n = np.minimum(lo, a), np.maximum(hi, b), n + m
+    total = sum(counts.values())
+    hist = 100.0 * total / max(n, 1)
+    groups = {g: 100.0 * c / max(n, 1) for g, c in counts.items()} if len(counts) > 1 else {}
+    return {"model": model, "n": n, "frac": np.count_nonzero(total, axis=1) / bins, "hist": hist,
+            "groups": groups, "lo": lo, "hi": hi}
+
+
+def tool_paths(catalog, entry_sessions: list[str], model_entry: dict, nominal_entry: dict,
+               nominal_cache: dict | None = None) -> dict | None:
+    """Measured, nominal and calibrated tool positions ``(N, 3)`` (m, first tool point) on the
+    sessions of one mocap validation set, each model registered and tool-fitted exactly as
+    validation scores it (:func:`pipeline.report.rerun_rec.validation_geometry`, which re-derives
+    :func:`pipeline.datasets.evaluate_on_session` as points). ``None`` for closed-chain sets."""
+    from pipeline.report.rerun_rec import model_file, nominal_model, validation_geometry
+
+    nominal_cache = {} if nominal_cache is None else nominal_cache
+    out = {"measured": [], "nominal": [], "calibrated": [], "session": []}
+    for s in entry_sessions:
+        if session_kind(catalog, s) == "sphere":
+            return None
+        if s not in nominal_cache:
+            nominal_cache[s] = validation_geometry(catalog, nominal_model(catalog, s), s, nominal_entry.get("frame", "nominal"),
+                                                   nominal_entry.get("tool_nominal"), nominal_entry.get("align") or "auto")
+        nom = nominal_cache[s]
+        cal = validation_geometry(catalog, model_file(model_entry["model_yaml"]), s, model_entry.get("frame", "base"),
+                                  model_entry.get("tool_nominal"), model_entry.get("align") or "auto")
+        out["measured"].append(cal["target"][:, 0])
+        out["calibrated"].append(cal["predicted"][:, 0])
+        out["nominal"].append(nom["predicted"][:, 0])
+        out["session"] += [s] * len(cal["q"])
+        out["points"] = cal["target"].shape[1]
+    return {k: (np.concatenate(v) if k in ("measured", "nominal", "calibrated") else v) for k, v in out.items()}
+
+
+# --------------------------------------------------------------------------- figures
+def _log_axis(axis, lo: float, hi: float) -> None:
+    """Log-scale ticks labelled as plain numbers (0.01, 0.02, 0.05, 0.1 …), no minor ticks."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator
+
+    decades = np.log10(max(hi, 1e-12) / max(lo, 1e-12))
+    subs = (1.0, 2.0, 5.0) if decades <= 2.5 else (1.0, 3.0) if decades <= 4 else (1.0,)
+    axis.set_major_locator(LogLocator(base=10, subs=subs))
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.6g}"))
+    axis.set_minor_locator(NullLocator())
+
+
+def _model_colors(models: dict) -> list[str]:
+    colors, other = [], iter(GROUP_COLORS[1:])
+    for i, label in enumerate(models):
+        colors.append(NOMINAL if label == "nominal" else CALIBRATED if CALIBRATED not in colors else next(other))
+    return colors
+
+
+def error_distributions(sets: dict[str, dict[str, np.ndarray]], title: str, path) -> None:
+    """One panel per validation set: histograms of the per-sample position error of each model
+    (``sets[entry][label]``, m) on log-spaced bins — nominal and calibrated errors differ by
+    orders of magnitude — with each model's mean as a dashed line."""
+    n = max(len(sets), 1)
+    cols = min(n, 3)
+    rows = -(-n // cols)
+    with figure(path, 4.3 * cols, 3.0 * rows + 0.35, margins=(0.6, 0.15, 0.5, 0.6), gaps=(0.6, 0.8),
+                nrows=rows, ncols=cols) as (fig, axes):
+        for ax in axes.ravel()[n:]:
+            ax.set_visible(False)
+        for ax, (entry, models) in zip(axes.ravel(), sets.items()):
+            finite = [e[np.isfinite(e) & (e > 0)] * MM for e in models.values()]
+            allv = np.concatenate(finite) if finite else np.array([])
+            if not len(allv):
+                ax.set_title(f"{entry}: no errors", y=1.0)
+                continue
+            hi = float(allv.max())
+            lo = min(float(np.percentile(allv, 0.1)), hi / 10)
+            bins = np.geomspace(lo, hi * 1.0001, 41)
+            top = 0.0
+            for (label, e), color in zip(models.items(), _model_colors(models)):
+                v = e[np.isfinite(e)] * MM
+                h, _ = np.histogram(np.clip(v, lo, None), bins=bins)
+                pct = 100.0 * h / max(len(v), 1)
+                top = max(top, float(pct.max()))
+                ax.stairs(pct, bins, color=color, fill=True, alpha=0.3)
+                ax.stairs(pct, bins, color=color, lw=1.2, label=f"{label}: mean {v.mean():.3f}, max {v.max():.3f} mm")
+                ax.axvline(v.mean(), color=color, ls="--", lw=1)
+            ax.set_xscale("log")
+            ax.set_xlim(lo, hi * 1.0001)
+            ax.set_ylim(0, top * 1.35)            # room for the legend
+            _log_axis(ax.xaxis, lo, hi)
+            ax.set_xlabel("position error [mm] (log scale)")
+            ax.set_ylabel("% of samples")
+            counts = sorted({int(np.isfinite(e).sum()) for e in models.values()})
+            ax.set_title(f"validation on {entry} ({' / '.join(map(str, counts))} samples)", y=1.0)
+            ax.legend(loc="upper left")
+        fig.suptitle(title)
+
+
+def residuals(sets: dict[str, dict], title: str, path) -> None:
+    """One panel per validation set: per-sample position error (mm) of each model along the
+    set's sessions, laid back to back (``sets[entry] = {"x": …, "xlabel": …, "models": {label:
+    errors}, "bounds": [(x, session)]}``)."""
+    n = max(len(sets), 1)
+    with figure(path, 9.0, 2.3 * n + 0.35, margins=(0.7, 0.15, 0.5, 0.6), gaps=(0.5, 0.8),
+                nrows=n, ncols=1) as (fig, axes):
+        for ax, (entry, d) in zip(axes[:, 0], sets.items()):
+            vals = []
+            for (label, e), color in zip(d["models"].items(), _model_colors(d["models"])):
+                y = np.asarray(e, float) * MM
+                vals.append(y[np.isfinite(y) & (y > 0)])
+                series(ax, d["x"], y, color, label, marker="." if len(e) <= 300 else None)
+            for x0, s in d["bounds"]:
+                ax.axvline(x0, color="0.4", lw=0.8, ls=":")
+                ax.annotate(s, (x0, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -3),
+                            textcoords="offset points", va="top", fontsize=7, color="0.3")
+            v = np.concatenate(vals) if vals else np.array([])
+            if len(v):
+                ax.set_yscale("log")
+                lo, hi = float(v.min()), float(v.max())
+                ax.set_ylim(lo / 1.5, hi * 1.5)
+                _log_axis(ax.yaxis, lo, hi)
+                ax.set_ylabel("error [mm] (log scale)")
+            ax.xaxis.set_major_locator(_locator(8))
+            ax.set_xlabel(d["xlabel"])
+            ax.set_title(f"validation on {entry}", y=1.0)
+            ax.legend(loc="lower right", ncols=2)
+        fig.suptitle(title)
+
+
+def _locator(n: int):
+    from matplotlib.ticker import MaxNLocator
+
+    return MaxNLocator(n)
+
+
+def correlation_heatmap(names: list[str], corr: np.ndarray, title: str, path,
+                        threshold: float = STRONG_CORRELATION) -> None:
+    """The parameter correlation matrix as a heat map (−1 blue … +1 red); cells with
+    |ρ| > ``threshold`` off the diagonal are marked with a black dot."""
+    corr = np.asarray(corr, float)
+    n = len(names)
+    cell = 0.17
+    side = cell * n
+    with figure(path, side + 0.8 + 1.2, side + 0.8 + 0.5, margins=(0.8, 1.2, 0.8, 0.5), gaps=(0, 0),
+                nrows=1, ncols=1) as (fig, axes):
+        ax = axes[0, 0]
+        im = ax.imshow(corr, cmap="RdBu_r", vmin=-1, vmax=1, interpolation="nearest")
+        ax.set_xticks(range(n), names, rotation=90, fontsize=6)
+        ax.set_yticks(range(n), names, fontsize=6)
+        ax.grid(False)
+        i, j = np.nonzero((np.abs(corr) > threshold) & ~np.eye(n, dtype=bool))
+        if len(i):
+            ax.plot(j, i, "o", ms=3.5, mfc="white", mec="black", mew=0.6)
+        cax = fig.add_axes([1 - 1.05 / (side + 2.0), 0.8 / (side + 1.3), 0.12 / (side + 2.0), side / (side + 1.3)])
+        fig.colorbar(im, cax=cax, label="correlation ρ" + (f" (dots: |ρ| > {threshold:g})" if len(i) else ""))
+        ax.set_title(title, y=1.0)
+
+
+def joint_axes(model) -> dict:
+    """What the coverage figure needs of a robot model: joint names, types and limits."""
+    return {"names": list(model.joint_names), "types": list(model.joint_types),
+            "q_min": np.asarray(model.q_min, float), "q_max": np.asarray(model.q_max, float)}
+
+
+def joint_coverage_plot(joints: dict, hist: np.ndarray, frac: np.ndarray, groups: dict[str, np.ndarray],
+                        title: str, path) -> None:
+    """Thesis Fig. 4.7: per joint, the percentage of the samples in each bin of the joint's range
+    (x in degrees, or mm for prismatic joints, from the lower to the upper limit), stacked by
+    socket point when the dataset has several (``groups[point]`` = that point's histogram, in %
+    of all samples); the title gives the share of the range's bins that were visited. The panels
+    share the y scale, labelled on the first column only."""
+    from matplotlib.ticker import FixedLocator, NullLocator
+
+    n = len(joints["names"])
+    cols = min(n, 4)
+    rows = -(-n // cols)
+    top = max(float(np.max(hist)) if hist.size else 1.0, 1.0) * 1.08
+    yticks = [v for v in _locator(4).tick_values(0, top) if 0 <= v <= top]
+    with figure(path, 2.5 * cols + 0.6, 2.0 * rows + 0.75, margins=(0.6, 0.15, 0.45, 0.75), gaps=(0.2, 0.7),
+                nrows=rows, ncols=cols) as (fig, axes):
+        for ax in axes.ravel()[n:]:
+            ax.set_visible(False)
+        for j, ax in enumerate(axes.ravel()[:n]):
+            f, unit = joint_unit(joints["types"][j])
+            edges = np.linspace(joints["q_min"][j] * f, joints["q_max"][j] * f, hist.shape[1] + 1)
+            ax.grid(False)
+            ax.hlines(yticks[1:], edges[0], edges[-1], color="0.85", lw=0.6, zorder=0)
+            if len(groups) > 1:
+                base = np.zeros(hist.shape[1])
+                for (g, h), color in zip(groups.items(), GROUP_COLORS):
+                    ax.stairs(base + h[j], edges, baseline=base, fill=True, color=color, alpha=0.85,
+                              label=g if j == 0 else None)
+                    base = base + h[j]
+            else:
+                ax.stairs(hist[j], edges, fill=True, color=CALIBRATED, alpha=0.85)
+            ax.set_xlim(edges[0], edges[-1])
+            ax.set_ylim(0, top)
+            ax.set_title(f"{joints['names'][j]}: {100 * frac[j]:.0f} % of range visited", y=1.0)
+            ax.set_xlabel(f"joint angle [{unit}]" if unit == "°" else f"joint position [{unit}]")
+            ax.xaxis.set_major_locator(_locator(3))
+            if j % cols:
+                ax.yaxis.set_major_locator(NullLocator())
+            else:
+                ax.yaxis.set_major_locator(FixedLocator(yticks))
+                ax.set_ylabel("% of samples")
+        if len(groups) > 1:
+            fig.legend(loc="upper right", ncols=len(groups), title="socket point", frameon=False)
+        fig.suptitle(title, x=0.02, ha="left")
+
+
+def tool_path_plot(paths: dict, title: str, path) -> None:
+    """Thesis Fig. 4.10: per coordinate (columns x, y, z), the measured tool position and the
+    nominal and calibrated model's predictions over the validation samples (top row, mm), and
+    the predictions' deviation from the measurement (bottom row, mm)."""
+    from matplotlib.ticker import NullLocator
+
+    n = len(paths["measured"])
+    keep = np.unique(np.linspace(0, n - 1, min(n, MAX_PATH_SAMPLES)).round().astype(int)) if n else np.arange(0)
+    meas = paths["measured"][keep] * MM
+    sessions = list(dict.fromkeys(paths["session"]))
+    starts = [paths["session"].index(s) - 0.5 for s in sessions[1:]]
+    xlim = (-0.02 * max(n - 1, 1), (n - 1) + 0.02 * max(n - 1, 1))
+    with figure(path, 11.0, 5.3, margins=(0.75, 0.15, 0.5, 0.9), gaps=(0.75, 0.2),
+                nrows=2, ncols=3) as (fig, axes):
+        for c, axis in enumerate("xyz"):
+            top, bottom = axes[0, c], axes[1, c]
+            top.plot(keep, meas[:, c], "o", color=MEASURED, ms=3.5, label="measured", zorder=3)
+            for label, color in (("nominal", NOMINAL), ("calibrated", CALIBRATED)):
+                p = paths[label][keep] * MM
+                d = p[:, c] - meas[:, c]
+                rms = np.sqrt(np.nanmean(d ** 2))
+                top.plot(keep, p[:, c], "-", color=color, lw=1.0, label=label if c == 0 else None)
+                bottom.plot(keep, d, ".-", color=color, lw=0.8, ms=3, label=f"{label}: RMS {rms:.3f} mm")
+            bottom.axhline(0.0, color=MEASURED, lw=1)
+            for ax in (top, bottom):
+                ax.set_xlim(*xlim)
+                ax.yaxis.set_major_locator(_locator(4))
+                if starts:
+                    ax.vlines(starts, 0, 1, transform=ax.get_xaxis_transform(), color="0.4", lw=0.8, ls=":")
+            top.xaxis.set_major_locator(NullLocator())
+            bottom.xaxis.set_major_locator(_locator(5))
+            top.set_ylabel(f"{axis} [mm]")
+            bottom.set_ylabel(f"predicted − measured {axis} [mm]")
+            bottom.set_xlabel("validation sample")
+            bottom.legend(loc="upper right")
+        fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="upper right", ncols=3, frameon=False,
+                   bbox_to_anchor=(0.99, 0.945))
+        fig.suptitle(title, x=0.02, ha="left")
+
+
+if __name__ == "__main__":
+    _worker_main()
