@@ -86,8 +86,11 @@ def execute(ctx: Context, task: Task, *upstream: dict) -> dict:
     if task.kind == "report":      # reports are written from whatever succeeded
         bad = []
     if bad:
+        why = "; ".join(f"{u['key']}: {u.get('error', '')}" for u in upstream
+                        if u["status"] == "failed")
         return _report(ctx, {"key": task.key, "kind": task.kind, "status": "skipped",
-                             "error": f"upstream failed: {', '.join(bad)}", "seconds": 0.0})
+                             "error": f"upstream failed: {', '.join(bad)}" + (f" ({why})" if why else ""),
+                             "seconds": 0.0})
     fp = fingerprint(task, list(upstream))
     mpath = _manifest_path(ctx, task.key)
     if not ctx.force and mpath.exists() and all(Path(o).exists() for o in task.outputs):
