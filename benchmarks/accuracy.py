@@ -512,7 +512,7 @@ def main(argv=None):
         print_part2(crb)
     seconds = time.perf_counter() - t0
     met = targets_met(p1["stats"]["least_squares"])
-    print(f"\ntargets (least squares): " + ", ".join(f"{r} {'met' if v['met'] else 'NOT met'}" for r, v in met.items())
+    print("\ntargets (least squares): " + ", ".join(f"{r} {'met' if v['met'] else 'NOT met'}" for r, v in met.items())
           + f"; CRB within 10 %: {'met' if crb['met'] else 'NOT met'}")
     print(f"total {seconds:.0f} s (self-motion {p1['seconds_motion']:.0f} s, protocol {p1['seconds']:.0f} s, "
           f"CRB {crb['seconds']:.0f} s)")

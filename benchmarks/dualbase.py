@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import time
-from pathlib import Path
 
 from _common import ROOT  # noqa: F401  (puts the repository first on sys.path)
 

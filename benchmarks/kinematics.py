@@ -2,7 +2,6 @@
 identification Jacobian of 10 000 samples × all parameters (issue #2 targets)."""
 from _common import best_time, print_table, single_core, write_json
 
-import numpy as np
 
 from pipeline.kinematics import fk, identification_jacobian, load_model, point_jacobian, tool_points
 

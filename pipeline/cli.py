@@ -47,11 +47,11 @@ class LazyGroup(click.Group):
         try:
             return getattr(importlib.import_module(module), attr)
         except (ImportError, AttributeError) as exc:
-            help_text = COMMANDS[name][1]
+            help_text, reason = COMMANDS[name][1], str(exc)   # `exc` is unbound after the block
 
-            @click.command(name=name, help=f"{help_text} [unavailable: {exc}]")
+            @click.command(name=name, help=f"{help_text} [unavailable: {reason}]")
             def _unavailable():
-                raise click.ClickException(f"command '{name}' is not available: {exc}")
+                raise click.ClickException(f"command '{name}' is not available: {reason}")
             return _unavailable
 
     def format_commands(self, ctx, formatter):

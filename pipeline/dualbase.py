@@ -882,7 +882,7 @@ def render_report(result: DualbaseResult, tables, inputs: dict[str, str], plot_n
     """The Markdown report."""
     ref = result.robots[0]
     pts = tables["points"].merge(tables["points_std"], on=["robot", "point", "group"])
-    out = [f"# Dual-robot base calibration\n",
+    out = ["# Dual-robot base calibration\n",
            "Three-point wire-sensor measurement (METHOD.md §7). Units: mm, degrees. "
            f"`T_a_b` is the pose of frame b in frame a; the reference base is **{ref}**.\n",
            "Inputs: " + ", ".join(f"`{k}` (sha256 {v[:12]})" for k, v in inputs.items()) + "\n",

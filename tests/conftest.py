@@ -29,3 +29,27 @@ def external():
     if not EXTERNAL.is_dir():
         pytest.skip(f"real recordings not found at {EXTERNAL}")
     return EXTERNAL
+
+
+def simulate_small(root: Path) -> Path:
+    """The simulator's small preset in ``root/raw`` and its pipeline config ``root/pipeline.yaml``."""
+    import subprocess
+
+    for extra in ([], ["--pipeline-config", str(root / "pipeline.yaml")]):
+        out = subprocess.run([sys.executable, "-m", "pipeline", "simulate", "--small", "--raw", str(root / "raw"),
+                              *extra], capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+    return root
+
+
+def assert_input_error(call, path, match: list[str]):
+    """``call()`` raises an InputError naming ``path`` and containing every part of ``match``."""
+    from pipeline.errors import InputError
+
+    with pytest.raises(InputError) as info:
+        call()
+    msg = str(info.value)
+    assert str(path) in msg
+    for part in match:
+        assert part in msg, f"{part!r} not in {msg!r}"
+    return info.value

@@ -41,3 +41,14 @@ def test_robots_exports_every_config(tmp_path):
     assert out.returncode == 0, out.stderr
     for name in ("panda", "panda_craig", "aubo_i5"):
         assert (tmp_path / name / "model.yaml").exists() and (tmp_path / name / "model.urdf").exists()
+
+
+def test_a_broken_command_module_reports_itself_without_breaking_the_others(monkeypatch):
+    from click.testing import CliRunner
+
+    from pipeline import cli
+    monkeypatch.setitem(cli.COMMANDS, "ghost", ("pipeline.no_such_module:command", "A command whose module is missing."))
+    runner = CliRunner()
+    out = runner.invoke(cli.cli, ["ghost"])
+    assert out.exit_code != 0 and "not available" in out.output
+    assert runner.invoke(cli.cli, ["--help"]).exit_code == 0

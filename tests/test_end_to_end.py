@@ -11,15 +11,12 @@ import pytest
 from pipeline.geometry import fit_rigid_transform, transform_points
 from pipeline.kinematics import load_model, tool_points
 from pipeline.run import run_pipeline
+from conftest import simulate_small
 
 
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
-    root = tmp_path_factory.mktemp("e2e")
-    for extra in ([], ["--pipeline-config", str(root / "pipeline.yaml")]):
-        out = subprocess.run([sys.executable, "-m", "pipeline", "simulate", "--small", "--raw", str(root / "raw"), *extra],
-                             capture_output=True, text=True)
-        assert out.returncode == 0, out.stderr
+    root = simulate_small(tmp_path_factory.mktemp("e2e"))
     code = run_pipeline(config=root / "pipeline.yaml", raw=root / "raw", processed=root / "processed",
                         reports=root / "reports", scheduler="threads")
     return root, code

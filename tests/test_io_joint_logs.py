@@ -10,6 +10,7 @@ import pytest
 from pipeline.config import JointsSource
 from pipeline.errors import InputError
 from pipeline.io.joint_logs import read_joint_log, read_joints
+from conftest import assert_input_error
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "tests" / "fixtures" / "io"
@@ -20,13 +21,7 @@ AUBO = [f"joint{i}" for i in range(1, 7)]
 
 
 def expect_error(path, match: list[str], fmt: str = "csv", **kw) -> InputError:
-    with pytest.raises(InputError) as info:
-        read_joint_log(path, fmt, **kw)
-    msg = str(info.value)
-    assert str(path) in msg
-    for part in match:
-        assert part in msg, f"{part!r} not in {msg!r}"
-    return info.value
+    return assert_input_error(lambda: read_joint_log(path, fmt, **kw), path, match)
 
 
 def write(tmp_path: Path, name: str, text: str) -> Path:
@@ -56,7 +51,7 @@ def test_csv_column_order_follows_the_robot_not_the_file(tmp_path):
 
 
 def test_csv_log_names_map_to_robot_names(tmp_path):
-    path = write(tmp_path, "j.csv", "time,panda_joint2,panda_joint1\n0,0.2,0.1\n")
+    write(tmp_path, "j.csv", "time,panda_joint2,panda_joint1\n0,0.2,0.1\n")
     src = JointsSource(file="j.csv", names=["panda_joint1", "panda_joint2"])
     log = read_joints(src, tmp_path, ["joint1", "joint2"])
     assert log.names == ("joint1", "joint2")
@@ -272,7 +267,7 @@ def test_rosbag_zero_stamps_fall_back_to_bag_time(tmp_path):
 
 
 def test_rosbag_topic_option(tmp_path):
-    path = _write_bag(tmp_path / "bag", "folder", _messages(3), topic="/franka/joint_states")
+    _write_bag(tmp_path / "bag", "folder", _messages(3), topic="/franka/joint_states")
     src = JointsSource(file="bag", format="rosbag", topic="/franka/joint_states", names=BAG_NAMES)
     assert read_joints(src, tmp_path, PANDA).q.shape == (3, 7)
 

@@ -10,6 +10,7 @@ import pytest
 from pipeline.config import StaticTable
 from pipeline.errors import InputError
 from pipeline.io.static_table import read_static, read_static_table
+from conftest import assert_input_error
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "tests" / "fixtures" / "io" / "static_tiago_mm.csv"
@@ -23,13 +24,7 @@ ROWS = {"qualisys_2021-11-30_static_postures.csv": 37,        # training
 
 
 def expect_error(path, match: list[str], joints=JOINTS, **kw) -> InputError:
-    with pytest.raises(InputError) as info:
-        read_static_table(path, joints, **kw)
-    msg = str(info.value)
-    assert str(path) in msg
-    for part in match:
-        assert part in msg, f"{part!r} not in {msg!r}"
-    return info.value
+    return assert_input_error(lambda: read_static_table(path, joints, **kw), path, match)
 
 
 def write(tmp_path: Path, text: str) -> Path:

@@ -1,6 +1,5 @@
 """End-to-end runs of the DAG on a small hand-made raw set (sphere sessions written here):
 outputs, caching, incremental reruns, failure isolation, exit codes."""
-import json
 import subprocess
 import sys
 

@@ -2,8 +2,6 @@
 pipeline run over the simulator's small preset: the tables parse back to the numbers in
 processed/results/, the PNGs exist and are not empty, a failing dataset is reported."""
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
@@ -11,6 +9,7 @@ import pytest
 import yaml
 
 from pipeline.run import run_pipeline
+from conftest import simulate_small
 
 MM = 1e3
 DEG = np.degrees(1.0)
@@ -18,11 +17,7 @@ DEG = np.degrees(1.0)
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    root = tmp_path_factory.mktemp("reports")
-    for extra in ([], ["--pipeline-config", str(root / "pipeline.yaml")]):
-        out = subprocess.run([sys.executable, "-m", "pipeline", "simulate", "--small", "--raw", str(root / "raw"), *extra],
-                             capture_output=True, text=True)
-        assert out.returncode == 0, out.stderr
+    root = simulate_small(tmp_path_factory.mktemp("reports"))
     cfg = yaml.safe_load((root / "pipeline.yaml").read_text())
     cfg["datasets"]["Broken"] = {"method": "closed_chain", "sessions": ["rsa"]}   # rsa is no sphere session
     cfg["validation"] = ["RSA", "grid", "sph_P2_r1"]                               # two mocap sets, one closed chain

@@ -100,7 +100,6 @@ def test_spikes_rejected_and_counted():
 def test_velocity_spikes_single_marker():
     """No rigid group: the velocity test alone finds 1- and 3-sample excursions of a moving
     marker, also ones perpendicular to the motion, and nothing else."""
-    rng = np.random.default_rng(4)
     t, true, m = moving_body(seed=4)
     x = m[NAMES[0]]
     x[500] += [0.0, 0.0, 0.0015]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.geometry import fit_rigid_transform, transform_points
+from pipeline.geometry import fit_rigid_transform
 from pipeline.kinematics import tool_points
 from pipeline.kinematics.model import RobotModel
 

@@ -77,7 +77,6 @@ def tool_points_swarm(model: RobotModel, q, X: np.ndarray) -> np.ndarray:
     q = as_joint_array(model, q)
     X = np.atleast_2d(np.asarray(X, dtype=float))
     S, (N, n), k = len(X), q.shape, model.n_tool_points
-    M = S * N
     dh = X[:, : 4 * n].reshape(S, n, 4)
     tool = X[:, 4 * n: 4 * n + 3 * k].reshape(S, k, 3)
     R = Rotation.from_rotvec(X[:, -3:]).as_matrix()  # (S, 3, 3)

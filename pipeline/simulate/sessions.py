@@ -334,7 +334,7 @@ def default_pipeline_config(cfg: SimulationConfig) -> dict:
 def pipeline_config_text(cfg: SimulationConfig, source: str = "configs/simulation.yaml") -> str:
     """``configs/pipeline.yaml`` as text (flow-style lists, distances in m)."""
     data = default_pipeline_config(cfg)
-    lines = [f"# Default pipeline config (DESIGN.md §5) for the recordings of `pipeline simulate`.",
+    lines = ["# Default pipeline config (DESIGN.md §5) for the recordings of `pipeline simulate`.",
              f"# Generated from {source} (seed {cfg.seed}) by",
              "#   pipeline simulate --config configs/simulation.yaml --pipeline-config configs/pipeline.yaml",
              "# The socket distances are the simulator's true ones (m); a test checks them.",
