@@ -91,10 +91,11 @@ def test_property_any_configuration_is_recovered(qs):
     # near the wrist singularity (sin q5 -> 0) q4 and q6 are ill-conditioned: the joint error
     # of an exact pose grows like eps / sin(q5)^2 (seen: 2e-6 rad at q5 = 6e-5), so the strict
     # joint-space check applies away from it; the pose check above applies everywhere
-    s2 = np.sin(q[0, 4]) ** 2
-    if s2 < 1e-12:
-        return   # at the singularity only q4 + q6 is defined: the pose check above is the test
-    assert generating_distance(res, q)[0] < max(1e-6, 1e-13 / s2)
+    if res.wrist_singular[0].any():
+        return   # in the reported singular zone only q4 + q6 is defined: the pose check above is the test
+    # close to it q4 and q6 are ill-conditioned: the joint error of an exact pose grows like
+    # eps / sin(q5)^2, so the tolerance does too
+    assert generating_distance(res, q)[0] < max(1e-6, 1e-13 / np.sin(q[0, 4]) ** 2)
 
 
 def test_wrist_singularity_reported_and_q6_chosen():

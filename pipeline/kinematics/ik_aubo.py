@@ -45,7 +45,8 @@ N_BRANCHES = 8
 BRANCH_SIGNS = np.array([[1 - 2 * ((k >> b) & 1) for b in range(3)] for k in range(N_BRANCHES)], float)
 AUBO_ALPHA = np.array([0.0, -np.pi / 2, np.pi, np.pi, -np.pi / 2, np.pi / 2])
 SINGULAR_TOL = 1e-6
-REACH_SLACK = 1e-12   # relative slack before a pose counts as out of reach (rounding)
+REACH_SLACK = 1e-8    # relative slack before a pose counts as out of reach (rounding, amplified near
+                      # the wrist singularity); the FK check of every solution stays the arbiter
 
 
 class IKResult(NamedTuple):
@@ -206,12 +207,51 @@ def _ik(model: RobotModel, T: np.ndarray, q6_singular, tol: float, tol_singular:
     pos_err = np.full((N, N_BRANCHES), np.inf)
     rot_err = np.full((N, N_BRANCHES), np.inf)
     if finite.any():
-        Tq = fk(model, q[finite])
-        pos_err[finite], rot_err[finite] = pose_errors(Tq, np.broadcast_to(T[:, None], q.shape[:2] + (4, 4))[finite])
+        target = np.broadcast_to(T[:, None], q.shape[:2] + (4, 4))[finite]
+        qf = q[finite]
+        pe, re = pose_errors(fk(model, qf), target)
+        miss = (pe > tol) | (re > tol)            # rounding near a singularity: polish those
+        if miss.any():
+            qf[miss] = _polish(model, qf[miss], target[miss])
+            pe[miss], re[miss] = pose_errors(fk(model, qf[miss]), target[miss])
+        q[finite] = qf
+        pos_err[finite], rot_err[finite] = pe, re
     within = model.within_limits(q.reshape(-1, 6)).reshape(N, N_BRANCHES)
     valid = finite & within & (pos_err <= tol) & (rot_err <= tol)
     return IKResult(q=q, valid=valid, pos_err=pos_err, rot_err=rot_err, sin5=s5abs,
                     sin3=np.abs(s3), r1=r1, tol_singular=tol_singular)
+
+
+def _polish(model: RobotModel, q: np.ndarray, target: np.ndarray, iters: int = 3,
+            damping: float = 1e-6) -> np.ndarray:
+    """Newton steps on the pose error, ``Δq = Jᵀ(JJᵀ + λ²I)⁻¹ e``, batched over candidates.
+
+    The closed form is exact in exact arithmetic, but near the wrist singularity (sin θ5 → 0)
+    its rounding errors are amplified by 1/sin θ5 and an otherwise valid branch misses the
+    1e-9 FK check; two damped Newton steps from it recover the pose to round-off. A step is
+    kept only where it reduces the error.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from pipeline.kinematics.jacobian import frame_jacobian
+
+    def err(qq):
+        Tq = fk(model, qq)
+        dp = target[:, :3, 3] - Tq[:, :3, 3]
+        dw = Rotation.from_matrix(target[:, :3, :3] @ np.swapaxes(Tq[:, :3, :3], 1, 2)).as_rotvec()
+        return np.concatenate([dp, dw], axis=1)
+
+    e = err(q)
+    for _ in range(iters):
+        J = frame_jacobian(model, q)
+        A = J @ np.swapaxes(J, 1, 2) + damping ** 2 * np.eye(6)
+        dq = np.einsum("nji,nj->ni", J, np.linalg.solve(A, e[..., None])[..., 0])
+        q_new = q + dq
+        e_new = err(q_new)
+        better = np.linalg.norm(e_new, axis=1) < np.linalg.norm(e, axis=1)
+        q = np.where(better[:, None], q_new, q)
+        e = np.where(better[:, None], e_new, e)
+    return q
 
 
 # --------------------------------------------------------------------------- continuity
