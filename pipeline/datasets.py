@@ -180,31 +180,37 @@ def validation_sessions(ctx, entry: str) -> list[str]:
     return [entry]
 
 
-def _with_session_tool(model: RobotModel, spec, tool_nominal) -> tuple[RobotModel, bool]:
+def _with_session_tool(model: RobotModel, session_tool: np.ndarray, tool_nominal) -> tuple[RobotModel, bool]:
     """The model's identified tool points when they calibrate the tool this session used (same
     nominal tool); else the session's nominal tool points and ``True`` (another tool: marker
     body vs ball — its offset is unknown to the model and is fitted on mocap data)."""
-    session_tool = session_model(spec).tool_points
     if tool_nominal is not None and np.shape(tool_nominal) == session_tool.shape \
             and np.allclose(tool_nominal, session_tool, atol=1e-9):
         return model, False
     return model.with_tool_points(session_tool), True
 
 
-def evaluate_on_session(catalog, model: RobotModel, session: str, model_frame: str,
-                        tool_nominal=None, align: str = "auto") -> np.ndarray:
-    """Per-sample position errors (m) of ``model`` on one recorded session.
+def validation_points(catalog, model: RobotModel, session: str, model_frame: str, tool_nominal=None,
+                      align: str = "auto", session_tool: np.ndarray | None = None) -> dict:
+    """What a validation compares on one session: ``q`` ``(N, n)``, ``predicted`` and
+    ``target`` ``(N, k, 3)`` and the ``model`` that predicted them.
 
+    Sphere sessions: the target is the socket centre, the mean of the predictions. Mocap and
+    static sessions: the measured points, predicted by the model validation scores —
     ``align``: ``auto`` re-registers the model's base to the data (6 dof rigid fit) when the
     data's frame is not the model's (a closed-chain model on mocap data, or a ``frame: world``
     table); ``never`` uses the model's own ``T_world_base`` (held-out data in the training
-    world frame); ``always`` re-registers. On mocap data, a model calibrated with another tool
-    also gets this session's tool offset fitted (3 per point): the score is the robot's."""
+    world frame); ``always`` re-registers. A model calibrated with another tool also gets this
+    session's tool offset fitted (3 per point): the score is the robot's. ``session_tool``: the
+    session's nominal tool points, when the caller has them already."""
     spec = load_session(catalog, session)
-    m, other_tool = _with_session_tool(model, spec, tool_nominal)
+    tool = session_model(spec).tool_points if session_tool is None else session_tool
+    m, other_tool = _with_session_tool(model, tool, tool_nominal)
     if spec.kind == "sphere":
         _, q = read_joints_table(catalog, session)
-        return V.closed_chain_errors(m.with_tool_points(m.tool_points[:1]), q, np.zeros(len(q), int))
+        m = m.with_tool_points(m.tool_points[:1])
+        pred = V.predicted_points(m, q)
+        return {"q": q, "predicted": pred, "target": np.broadcast_to(pred.mean(axis=0), pred.shape), "model": m}
     if spec.kind == "static":
         q, pts, frame = read_static_table(catalog, session)
         if m.n_tool_points != pts.shape[1]:
@@ -212,9 +218,20 @@ def evaluate_on_session(catalog, model: RobotModel, session: str, model_frame: s
                              file=catalog.session_yaml(session), key="tool",
                              expected="one tool point per measured point")
         auto = frame == "world" or model_frame != frame
-        return V.mocap_errors(m, q, pts, align=_align(align, auto), fit_tool=other_tool).ravel()
-    q, pts = mocap_static_windows(catalog, [session])
-    return V.mocap_errors(m, q, pts, align=_align(align, model_frame != "base"), fit_tool=other_tool).ravel()
+    else:
+        q, pts = mocap_static_windows(catalog, [session])
+        auto = model_frame != "base"
+    meas = np.asarray(pts, float).reshape(len(q), -1, 3)
+    m = V.scored_model(m, q, meas, align=_align(align, auto), fit_tool=other_tool)
+    return {"q": q, "predicted": V.predicted_points(m, q), "target": meas, "model": m}
+
+
+def evaluate_on_session(catalog, model: RobotModel, session: str, model_frame: str,
+                        tool_nominal=None, align: str = "auto") -> np.ndarray:
+    """Per-sample position errors (m) of ``model`` on one recorded session
+    (‖predicted − target‖ of :func:`validation_points`)."""
+    g = validation_points(catalog, model, session, model_frame, tool_nominal, align)
+    return np.linalg.norm(g["predicted"] - g["target"], axis=-1).ravel()
 
 
 def _align(mode: str, auto: bool) -> bool:

@@ -9,37 +9,39 @@ from pipeline.kinematics import tool_points
 from pipeline.kinematics.model import RobotModel
 
 
-def _predicted(model: RobotModel, q: np.ndarray) -> np.ndarray:
+def predicted_points(model: RobotModel, q: np.ndarray) -> np.ndarray:
     p = tool_points(model, q)
     return p.reshape(len(q), -1, 3)
 
 
 def mocap_errors(model: RobotModel, q: np.ndarray, points: np.ndarray, align: bool = False,
                  fit_tool: bool = False) -> np.ndarray:
-    """``(N, k)`` distances between predicted and measured tool points (NaN where missing).
-
-    ``align``: first register the model's base to the data (6-dof rigid fit; for data in a
-    frame whose relation to the model's world is unknown). ``fit_tool``: also fit the tool
-    points (3 per point, in the last joint frame) — for a model calibrated with another tool,
-    so that the score is the robot's accuracy, not the unknown offset of this tool."""
+    """``(N, k)`` distances between predicted and measured tool points (NaN where missing),
+    predicted by :func:`scored_model`."""
     meas = np.asarray(points, float).reshape(len(q), -1, 3)
+    return np.linalg.norm(predicted_points(scored_model(model, q, meas, align, fit_tool), q) - meas, axis=-1)
+
+
+def scored_model(model: RobotModel, q: np.ndarray, meas: np.ndarray, align: bool = False,
+                 fit_tool: bool = False) -> RobotModel:
+    """The model a validation scores against measured points ``meas`` ``(N, k, 3)``.
+
+    ``align``: its base registered to the data first (6-dof rigid fit; for data in a frame
+    whose relation to the model's world is unknown). ``fit_tool``: its tool points (3 per point,
+    in the last joint frame) fitted too — for a model calibrated with another tool, so that the
+    score is the robot's accuracy, not the unknown offset of this tool."""
+    if align:
+        model = _registered(model, q, meas)
     if fit_tool:
         from pipeline.identify.least_squares import Measurements, identify
-        names = model.parameter_names()
-        fix = [nm for nm in names if not nm.startswith("tool") and not (align and nm.startswith("base_"))]
-        if align:
-            model = _registered(model, q, meas)
+        fix = [nm for nm in model.parameter_names() if not nm.startswith("tool") and not (align and nm.startswith("base_"))]
         model = identify(model, Measurements(q, points=meas), fix=fix, identify_base=align).model
-        return np.linalg.norm(_predicted(model, q) - meas, axis=-1)
-    pred = _predicted(model, q)
-    if align:
-        return np.linalg.norm(_predicted(_registered(model, q, meas), q) - meas, axis=-1)
-    return np.linalg.norm(pred - meas, axis=-1)
+    return model
 
 
 def _registered(model: RobotModel, q: np.ndarray, meas: np.ndarray) -> RobotModel:
     """The model with its base moved by the rigid fit of its predictions onto ``meas``."""
-    pred = _predicted(model, q)
+    pred = predicted_points(model, q)
     ok = np.isfinite(meas).all(-1)
     T, _ = fit_rigid_transform(pred[ok], meas[ok])
     return model.replace(T_world_base=T @ model.T_world_base)
@@ -48,7 +50,7 @@ def _registered(model: RobotModel, q: np.ndarray, meas: np.ndarray) -> RobotMode
 def closed_chain_errors(model: RobotModel, q: np.ndarray, socket: np.ndarray) -> np.ndarray:
     """``(N,)`` distance of each predicted ball position from its socket's centre, the centre
     being the mean of that socket's predictions (its least-squares estimate for this model)."""
-    p = _predicted(model, q)[:, 0]
+    p = predicted_points(model, q)[:, 0]
     socket = np.asarray(socket)
     err = np.empty(len(q))
     for s in np.unique(socket):

@@ -358,8 +358,8 @@ def tool_paths(catalog, entry_sessions: list[str], model_entry: dict, nominal_en
                nominal_cache: dict | None = None) -> dict | None:
     """Measured, nominal and calibrated tool positions ``(N, 3)`` (m, first tool point) on the
     sessions of one mocap validation set, each model registered and tool-fitted exactly as
-    validation scores it (:func:`pipeline.report.rerun_rec.validation_geometry`, which re-derives
-    :func:`pipeline.datasets.evaluate_on_session` as points). ``None`` for closed-chain sets."""
+    validation scores it (:func:`pipeline.datasets.validation_points`, via
+    :func:`pipeline.report.rerun_rec.validation_geometry`). ``None`` for closed-chain sets."""
     from pipeline.report.rerun_rec import model_file, nominal_model, validation_geometry
 
     nominal_cache = {} if nominal_cache is None else nominal_cache

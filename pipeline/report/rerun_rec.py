@@ -117,14 +117,10 @@ def nominal_model(catalog, session: str):
 
 
 def with_session_tool(catalog, model, session: str, tool_nominal):
-    """:func:`pipeline.datasets._with_session_tool` with the cached nominal: ``(model, False)``
-    when the model's tool points calibrate the tool this session used, else the model with the
-    session's nominal tool points and ``True`` (another tool, whose offset validation fits)."""
-    tool = nominal_model(catalog, session).tool_points
-    if tool_nominal is not None and np.shape(tool_nominal) == tool.shape \
-            and np.allclose(tool_nominal, tool, atol=1e-9):
-        return model, False
-    return model.with_tool_points(tool), True
+    """:func:`pipeline.datasets._with_session_tool` with the cached nominal tool."""
+    from pipeline.datasets import _with_session_tool
+
+    return _with_session_tool(model, nominal_model(catalog, session).tool_points, tool_nominal)
 
 
 # --------------------------------------------------------------------------- writers
@@ -367,42 +363,13 @@ def base_streams(rec, s: str, base, nominal, cal, rows: int = MAX_ROWS) -> dict[
 
 def validation_geometry(catalog, model, session: str, model_frame: str, tool_nominal=None,
                         align: str = "auto") -> dict:
-    """What :func:`pipeline.datasets.evaluate_on_session` compares, as points: ``q`` ``(N, n)``,
-    ``predicted`` and ``target`` ``(N, k, 3)`` and the ``model`` that predicted them. The target
-    is the socket centre (the mean of the predictions) or the measured point; on mocap data the
-    model is the one validation scores: base re-registered where validation re-registers it
-    (``align`` = ``auto`` / ``never`` / ``always``, as in validation) and with this session's
-    tool fitted when it was calibrated with another tool. ``‖predicted − target‖`` raveled is
-    the session's error column in ``<dataset>_errors.parquet`` (checked by the caller)."""
-    from pipeline import datasets as D
-    from pipeline.identify import validation as V
-    from pipeline.kinematics import tool_points
-    from pipeline.stages.session import read_joints_table, read_static_table
+    """:func:`pipeline.datasets.validation_points` (what validation compares, as points) with
+    the cached nominal tool; ``‖predicted − target‖`` raveled is the session's error column in
+    ``<dataset>_errors.parquet`` (checked by the caller)."""
+    from pipeline.datasets import validation_points
 
-    spec = session_spec(catalog, session)
-    m, other_tool = with_session_tool(catalog, model, session, tool_nominal)
-    if spec.kind == "sphere":
-        _, q = read_joints_table(catalog, session)
-        m = m.with_tool_points(m.tool_points[:1])
-        pred = np.asarray(tool_points(m, q)).reshape(len(q), 1, 3)
-        return {"q": q, "predicted": pred, "target": np.broadcast_to(pred.mean(axis=0), pred.shape), "model": m}
-    if spec.kind == "static":
-        q, pts, frame = read_static_table(catalog, session)
-        auto = frame == "world" or model_frame != frame
-    else:
-        q, pts = D.mocap_static_windows(catalog, [session])
-        auto = model_frame != "base"
-    meas = np.asarray(pts, float).reshape(len(q), -1, 3)
-    registered = D._align(align, auto)
-    if registered:
-        m = V._registered(m, q, meas)
-    if other_tool:     # as V.mocap_errors(fit_tool=True): the tool points (and base) refitted
-        from pipeline.identify.least_squares import Measurements, identify
-        fix = [nm for nm in m.parameter_names()
-               if not nm.startswith("tool") and not (registered and nm.startswith("base_"))]
-        m = identify(m, Measurements(q, points=meas), fix=fix, identify_base=registered).model
-    pred = np.asarray(tool_points(m, q)).reshape(meas.shape)
-    return {"q": q, "predicted": pred, "target": meas, "model": m}
+    return validation_points(catalog, model, session, model_frame, tool_nominal, align,
+                             session_tool=nominal_model(catalog, session).tool_points)
 
 
 NOMINAL_ENTRY = {"label": "nominal", "model_yaml": None, "frame": "nominal"}
