@@ -50,11 +50,35 @@ def coverage_plot(names, hist, frac, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def read_samples(catalog, session: str, spec, model):
+    """The session's joint samples: a static table (``.q``, ``.points``) or a joint log
+    (``.q``, ``.time``)."""
+    from pipeline.io.joint_logs import read_joints
+    from pipeline.io.static_table import read_static
+
+    d = catalog.session_dir(session)
+    if spec.kind == "static":
+        return read_static(spec.table, d, model.joint_names)
+    return read_joints(spec.joints, d, model.joint_names)
+
+
+def coverage_section(model, q, threshold: float, why: str, warns: list[str], png: Path, title: str) -> list[str]:
+    """Coverage table + histogram PNG (thesis Fig. 4.7); joints below ``threshold`` go to ``warns``."""
+    frac, hist = joint_coverage(q, model.q_min, model.q_max)
+    lines = ["", f"Joint-range coverage (warning below {100 * threshold:.0f} %: {why}):", "",
+             "| joint | min | max | covered |", "|---|---|---|---|"]
+    for j, name in enumerate(model.joint_names):
+        lines.append(f"| {name} | {np.degrees(q[:, j].min()):.1f}° | {np.degrees(q[:, j].max()):.1f}° | {100 * frac[j]:.0f} % |")
+    poor = [model.joint_names[j] for j in range(model.n_joints) if frac[j] < threshold]
+    if poor:
+        warns.append(f"poor joint coverage (< {100 * threshold:.0f} % of the range): {', '.join(poor)}")
+    coverage_plot(model.joint_names, hist, frac, png, title)
+    return lines + ["", f"![coverage]({png.name})", ""]
+
+
 def check_session(catalog, session: str, out_dir: Path) -> tuple[list[str], list[str]]:
     """(report lines, warnings) for one raw session; writes the coverage PNG to ``out_dir``."""
-    from pipeline.io.joint_logs import read_joints
     from pipeline.io.motive import read_mocap
-    from pipeline.io.static_table import read_static
 
     spec = load_session(catalog, session)
     model = session_model(spec)
@@ -62,13 +86,13 @@ def check_session(catalog, session: str, out_dir: Path) -> tuple[list[str], list
     lines = [f"# Recording check: {session}", "", f"- kind: {spec.kind}, robot: {model.name}"
              + (f", point {spec.point}" if spec.point else "") + (f", repetition {spec.repetition}" if spec.repetition else "")]
     warns: list[str] = []
+    src = read_samples(catalog, session, spec, model)
+    q = src.q
     if spec.kind == "static":
-        poses = read_static(spec.table, d, model.joint_names)
-        q, t = poses.q, None
-        lines.append(f"- static table: {len(q)} poses, {poses.points.shape[1]} points, frame {spec.table.frame}")
+        t = None
+        lines.append(f"- static table: {len(q)} poses, {src.points.shape[1]} points, frame {spec.table.frame}")
     else:
-        log = read_joints(spec.joints, d, model.joint_names)
-        q, t = log.q, log.time
+        t = src.time
         if t is not None and len(t) > 1:
             dt = np.diff(t)
             lines.append(f"- joint log: {len(t)} samples, {t[-1] - t[0]:.2f} s, {1 / np.median(dt):.1f} Hz "
@@ -98,51 +122,29 @@ def check_session(catalog, session: str, out_dir: Path) -> tuple[list[str], list
             warns += [f"clock sync: {w}" for w in res.warnings]
             if not res.ok and not res.warnings:
                 warns.append(f"clock sync quality is low (correlation {res.correlation:.3f})")
-    lines += coverage_lines(model, q, SESSION_MIN_COVERAGE, "one session; the pooled dataset threshold is "
-                            "checked with `pipeline check <dataset>`", warns if spec.kind in ("sphere", "random") else [])
-    png = out_dir / f"{session}_coverage.png"
-    frac, hist = joint_coverage(q, model.q_min, model.q_max)
-    coverage_plot(model.joint_names, hist, frac, png, f"{session}: joint coverage")
-    lines += ["", f"![coverage]({png.name})", ""]
+    lines += coverage_section(model, q, SESSION_MIN_COVERAGE, "one session; the pooled dataset threshold is "
+                              "checked with `pipeline check <dataset>`",
+                              warns if spec.kind in ("sphere", "random") else [],
+                              out_dir / f"{session}_coverage.png", f"{session}: joint coverage")
     lines += ["## Warnings", ""] + ([f"- {w}" for w in warns] or ["- none"])
     return lines, warns
 
 
-def coverage_lines(model, q, threshold: float, why: str, warns: list[str]) -> list[str]:
-    """The joint-range coverage table; joints below ``threshold`` are appended to ``warns``."""
-    frac, _ = joint_coverage(q, model.q_min, model.q_max)
-    lines = ["", f"Joint-range coverage (warning below {100 * threshold:.0f} %: {why}):", "",
-             "| joint | min | max | covered |", "|---|---|---|---|"]
-    for j, name in enumerate(model.joint_names):
-        lines.append(f"| {name} | {np.degrees(q[:, j].min()):.1f}° | {np.degrees(q[:, j].max()):.1f}° | {100 * frac[j]:.0f} % |")
-    poor = [model.joint_names[j] for j in range(model.n_joints) if frac[j] < threshold]
-    if poor:
-        warns.append(f"poor joint coverage (< {100 * threshold:.0f} % of the range): {', '.join(poor)}")
-    return lines
-
-
 def check_dataset(catalog, cfg, name: str, out_dir: Path) -> tuple[list[str], list[str]]:
     """Pooled joint coverage of a dataset's sessions against the measured threshold."""
-    from pipeline.io.joint_logs import read_joints
-    from pipeline.io.static_table import read_static
-
     spec = cfg.datasets[name]
     qs, model = [], None
     for s in spec.sessions:
         ss = load_session(catalog, s)
         model = session_model(ss)
-        src = read_static(ss.table, catalog.session_dir(s), model.joint_names) if ss.kind == "static" else \
-            read_joints(ss.joints, catalog.session_dir(s), model.joint_names)
-        qs.append(src.q)
+        qs.append(read_samples(catalog, s, ss, model).q)
     q = np.vstack(qs)
     warns: list[str] = []
     thr, why = coverage_threshold(catalog)
     lines = [f"# Dataset check: {name}", "", f"- method {spec.method}, {len(spec.sessions)} sessions, {len(q)} samples"]
-    lines += coverage_lines(model, q, thr, why, warns)
-    frac, hist = joint_coverage(q, model.q_min, model.q_max)
-    png = out_dir / f"{name}_coverage.png"
-    coverage_plot(model.joint_names, hist, frac, png, f"{name}: pooled joint coverage")
-    lines += ["", f"![coverage]({png.name})", "", "## Warnings", ""] + ([f"- {w}" for w in warns] or ["- none"])
+    lines += coverage_section(model, q, thr, why, warns, out_dir / f"{name}_coverage.png",
+                              f"{name}: pooled joint coverage")
+    lines += ["## Warnings", ""] + ([f"- {w}" for w in warns] or ["- none"])
     return lines, warns
 
 

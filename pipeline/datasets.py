@@ -70,12 +70,10 @@ def mocap_static_windows(catalog, sessions: list[str]):
     return np.vstack(qs), np.concatenate(ps)
 
 
-def start_model(catalog, ctx_robot: str, sessions: list[str]) -> RobotModel:
-    spec = load_session(catalog, sessions[0])
-    model = session_model(spec)
-    if spec.robot != ctx_robot and ctx_robot:
-        model = session_model(spec)  # the session's robot wins: it is what was recorded
-    return model
+def start_model(catalog, sessions: list[str]) -> RobotModel:
+    """The nominal model an identification starts from: the first session's robot and tool
+    (the session's robot wins over the config's: it is what was recorded)."""
+    return session_model(load_session(catalog, sessions[0]))
 
 
 # --------------------------------------------------------------------------- identification
@@ -110,7 +108,7 @@ def identify_dataset(ctx, task, *upstream):
     spec = ctx.config.datasets[name]
     method = spec.method
     sessions = list(spec.sessions)
-    start = start_model(cat, ctx.config.robot, sessions)
+    start = start_model(cat, sessions)
     kinds = {load_session(cat, s).kind for s in sessions}
     groups: list[tuple[str, np.ndarray | None]] = [("pooled", None)]
     frame = "base"

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pipeline import datasets as D
 from pipeline.dag import Context, Task
 from pipeline.errors import InputError
+from pipeline.stages import mocap_chain
 from pipeline.stages import session as S
 
 MOCAP_STAGES = ("sync", "clean", "base", "segment")
@@ -22,16 +23,11 @@ def session_tasks(ctx: Context, session: str) -> tuple[dict[str, Task], str]:
                        {"session": session}, outs, "stage")}
     last = key
     if spec.mocap is not None:
-        try:
-            from pipeline.stages import mocap_chain
-        except ImportError:
-            mocap_chain = None
-        if mocap_chain is not None:
-            for stage in MOCAP_STAGES:
-                k = f"session/{session}/{stage}"
-                tasks[k] = Task(k, getattr(mocap_chain, stage), [last], [], {"session": session},
-                                [cat.stage_file(session, stage)], "stage")
-                last = k
+        for stage in MOCAP_STAGES:
+            k = f"session/{session}/{stage}"
+            tasks[k] = Task(k, getattr(mocap_chain, stage), [last], [], {"session": session},
+                            [cat.stage_file(session, stage)], "stage")
+            last = k
     return tasks, last
 
 
