@@ -200,3 +200,28 @@ def test_python_api_end_to_end(truth, sphere_data):
     qm = NOMINAL.random_configurations(200, rng=11)
     r2 = api.identify_mocap(NOMINAL, qm, tool_points(truth, qm))
     assert api.evaluate_mocap(r2.model, qm, tool_points(truth, qm))["max"] < 1e-6
+
+
+@pytest.mark.parametrize("fixed, pins", [(["d5"], False), (["d3"], False), (["d1"], True), (["a1"], True),
+                                         (["alpha4"], True)])
+def test_a_fixed_length_already_pins_the_scale(truth, sphere_data, fixed, pins):
+    """A length fixed by the configuration pins a single socket's scale: no second length is
+    pinned (which would hold a length the data determine at a wrong value). The joint-1 gauge
+    d1, a zero-length a1 and an angle pin nothing, so the largest length is pinned as usual."""
+    q, sock = sphere_data
+    res = identify(NOMINAL, Measurements(q[sock == 0], socket=sock[sock == 0]), fix=fixed)
+    auto = [nm for nm, why in res.identifiability.fixed.items() if "scale" in why]
+    assert auto == (["d5"] if pins else [])
+    assert all(nm in res.identifiability.fixed for nm in fixed)
+    if not pins:
+        assert "d5" in res.free or fixed == ["d5"]
+        assert "d3" in res.free or fixed == ["d3"]
+
+
+def test_a_fixed_true_length_gives_the_true_scale(truth, sphere_data):
+    """One socket, d3 known (fixed at its true value): noise-free data give the true robot,
+    scale included (before the fix, d5 was pinned at its nominal on top and the fit was wrong)."""
+    q, sock = sphere_data
+    known = NOMINAL.replace(d=np.where(np.arange(7) == 2, truth.d, NOMINAL.d))
+    res = identify(known, Measurements(q[sock == 0], socket=sock[sock == 0]), fix=["d3"])
+    assert workspace_error(res.model, truth, align=True).max() < 1e-6

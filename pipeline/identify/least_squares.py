@@ -33,6 +33,7 @@ MAX_ANGLE_STEP = np.radians(3.0)   # DH angles
 MAX_TOOL_STEP = 0.05         # m: a tool point moving further means the tool definition is wrong
 REFINE_LENGTH_STD = 5e-4    # m: a parameter added by the second pass must be this well determined …
 REFINE_ANGLE_STD = np.radians(0.05)   # … rad
+MIN_PIN_LENGTH = 1e-3         # m: a fixed length at least this long pins a closed chain's scale
 MIN_REDUNDANCY = 3           # residuals per estimated unknown below which a fit is not trusted
 
 
@@ -94,6 +95,11 @@ def nominal_socket_centres(model: RobotModel, meas: Measurements) -> np.ndarray:
     p = p if p.ndim == 2 else p[:, 0]
     S = int(meas.socket.max()) + 1
     return np.array([p[meas.socket == s].mean(axis=0) for s in range(S)])
+
+
+def _is_length(name: str) -> bool:
+    """A DH length (a_i, d_i) or a tool-point coordinate: a parameter that scales with the robot."""
+    return name.rstrip("0123456789") in LENGTH_PARAMS or name.startswith("tool")
 
 
 def _scale_pin(model: RobotModel, candidates: list[str]) -> str | None:
@@ -196,7 +202,12 @@ def _forced(start: RobotModel, meas: Measurements, fix, identify_base: bool) -> 
         for nm in first:
             forced.setdefault(nm, "moves the whole chain rigidly about/along the joint-1 axis: "
                                   "absorbed by the socket centres in a closed chain")
-        if not meas.distances:
+        x = dict(zip(names, start.parameter_vector()))
+        # (the joint-1 gauge lengths pin nothing: the sockets absorb them)
+        pinned = [nm for nm in fix if nm not in first and _is_length(nm) and abs(x[nm]) > MIN_PIN_LENGTH]
+        if not meas.distances and not pinned:
+            # a length fixed by the configuration already pins the scale; a second pin would
+            # force a wrong value on a length the data determine
             pin = _scale_pin(start, [nm for nm in names if nm not in forced])
             if pin:
                 forced[pin] = ("pins the scale: a closed chain without a known distance has no scale "
