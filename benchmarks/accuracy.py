@@ -1,8 +1,10 @@
 """Identification accuracy (issue #6, DESIGN.md §8; docs/benchmarks_accuracy.md).
 
 Part 1 — the thesis's simulation protocol (METHOD.md §6, Table 3.1): per socket point P1, P2,
-P3 (configs/simulation.yaml), 10 motion sets of 500 configurations with the ball in the
-socket, taken from the simulator's null-space self-motion [3.18]; a true robot per set
+P3 (configs/simulation.yaml), 10 motion sets of 500 random configurations with the ball in the
+socket (independent: uniform random starts within the joint limits projected onto the
+socket); LS also on 500 spread samples of the simulator's null-space self-motion sessions
+[3.18] (what the pipeline's sphere recordings give); a true robot per set
 (nominal + seeded errors); identification from the nominal (wrong) parameters, without and
 with Gaussian noise σ = 0.3 mm per coordinate on the ball position ("N" rows); error of the
 identified model against the true one on random workspace configurations after a rigid
@@ -245,7 +247,7 @@ def identify_all(nominal, true, meas: Measurements, noise: float, q_valid, pso_s
     t0 = time.perf_counter()
     ls = record("least_squares", identify(nominal, meas, point_sigma=ps), time.perf_counter() - t0)
     out["least_squares"]["fixed"] = list(ls.identifiability.fixed)
-    out["least_squares"]["fixed_kept"] = list(ls.identifiability.kept)
+    out["least_squares"]["kept"] = list(ls.identifiability.kept)
     t0 = time.perf_counter()
     record("closed_chain_nominal_mean", fit_nominal_mean(nominal, meas, point_sigma=ps), time.perf_counter() - t0)
     if do_pso:
@@ -260,7 +262,22 @@ def identify_all(nominal, true, meas: Measurements, noise: float, q_valid, pso_s
     return out
 
 
+def ls_only(nominal, true, q, noisy: bool, q_valid) -> dict:
+    """Least squares alone on one configuration source (the self-motion variants)."""
+    t0 = time.perf_counter()
+    r = identify(nominal, Measurements(q, socket=np.zeros(len(q), int)), point_sigma=SIGMA if noisy else 1e-4)
+    e = workspace_error(r.model, true, q_valid)
+    return {"mean": float(e.mean()), "max": float(e.max()), "rms_workspace": float(np.sqrt(np.mean(e ** 2))),
+            "seconds": time.perf_counter() - t0, "rank": r.identifiability.rank,
+            "condition_number": r.identifiability.condition_number, "kept": list(r.identifiability.kept),
+            "coverage": joint_coverage(q, nominal.q_min, nominal.q_max)[0].tolist()}
+
+
 def part1(nominal, setup: Setup, n_sets: int, do_pso: bool):
+    """Per set and socket: the protocol's 500 random configurations with the ball in the socket
+    (every method), and, LS only, 500 spread samples of a self-motion session of the configured
+    length and of one ``LONG_FACTOR`` × longer; without and with noise. Each "N" record carries
+    the Cramér–Rao expectation of its own configurations."""
     t_start = time.perf_counter()
     q_valid = nominal.random_configurations(N_VALID, rng=rng_for(setup.seed, "accuracy_validation"))
     motion, long_s = simulate_motion_sets(nominal, setup, n_sets, LONG_FACTOR)
@@ -272,44 +289,38 @@ def part1(nominal, setup: Setup, n_sets: int, do_pso: bool):
             centre = np.asarray(setup.sphere.points[p], float)
             q_sess, q_long = motion[(s, p)]
             sources = {
+                "random": iid_socket_configurations(true, centre, N_CONF, rng_for(setup.seed, f"accuracy_iid_{s}_{p}")),
                 "session": q_sess[spread_samples(q_sess, N_CONF, rng=s)],
                 "long_session": q_long[spread_samples(q_long, N_CONF, rng=s)],
             }
-            rng_noise = rng_for(setup.seed, f"accuracy_noise_{s}_{p}")
-            iid = iid_socket_configurations(true, centre, N_CONF, rng_for(setup.seed, f"accuracy_iid_{s}_{p}"))
-            noise_draw = rng_noise.normal(0.0, SIGMA, (N_CONF, 3))
+            noise_draw = rng_for(setup.seed, f"accuracy_noise_{s}_{p}").normal(0.0, SIGMA, (N_CONF, 3))
             for noisy in (False, True):
                 row = p + ("N" if noisy else "")
                 targets = centre + (noise_draw if noisy else 0.0)
-                q = onto_socket(true, sources["session"], targets)
-                cov, _ = joint_coverage(q, nominal.q_min, nominal.q_max)
-                meas = Measurements(q, socket=np.zeros(N_CONF, int), socket_names=(p,))
+                q = {k: onto_socket(true, v, targets) for k, v in sources.items()}
+                meas = Measurements(q["random"], socket=np.zeros(N_CONF, int), socket_names=(p,))
                 res = identify_all(nominal, true, meas, SIGMA if noisy else 0.0, q_valid, pso_seed=s, do_pso=do_pso)
-                # LS-only diagnostics: a 5x longer session, and i.i.d. socket configurations
-                ps = SIGMA if noisy else 1e-4
-                for name, qsrc in (("ls_long_session", sources["long_session"]), ("ls_iid_configurations", iid)):
-                    qd = onto_socket(true, qsrc, targets)
-                    t0 = time.perf_counter()
-                    r = identify(nominal, Measurements(qd, socket=np.zeros(N_CONF, int)), point_sigma=ps)
-                    e = workspace_error(r.model, true, q_valid)
-                    res[name] = {"mean": float(e.mean()), "max": float(e.max()), "seconds": time.perf_counter() - t0,
-                                 "rank": r.identifiability.rank, "condition_number": r.identifiability.condition_number,
-                                 "coverage": joint_coverage(qd, nominal.q_min, nominal.q_max)[0].tolist()}
+                res["ls_self_motion"] = ls_only(nominal, true, q["session"], noisy, q_valid)
+                res["ls_self_motion_long"] = ls_only(nominal, true, q["long_session"], noisy, q_valid)
                 if noisy:
-                    res["least_squares"]["crb_rms_workspace"] = expected_workspace_rms(
-                        true, q, res["least_squares"]["fixed_kept"], q_valid, SIGMA)
-                del res["least_squares"]["fixed_kept"]
+                    for m, src in (("least_squares", "random"), ("ls_self_motion", "session")):
+                        res[m]["crb_rms_workspace"] = expected_workspace_rms(true, q[src], res[m]["kept"], q_valid, SIGMA)
+                for m in ("least_squares", "ls_self_motion", "ls_self_motion_long"):
+                    del res[m]["kept"]
                 e0 = workspace_error(nominal, true, q_valid)
                 res["nominal_start"] = {"mean": float(e0.mean()), "max": float(e0.max())}
-                lim = float(np.max(np.maximum(nominal.q_min - q, q - nominal.q_max).clip(0)))
+                lim = float(np.max(np.maximum(nominal.q_min - q["session"], q["session"] - nominal.q_max).clip(0)))
                 runs.append({"row": row, "point": p, "set": s, "noise_sigma": SIGMA if noisy else 0.0,
-                             "coverage": cov.tolist(), "limit_violation_rad": lim, "methods": res})
+                             "coverage": joint_coverage(q["random"], nominal.q_min, nominal.q_max)[0].tolist(),
+                             "session_limit_violation_rad": lim, "methods": res})
         print(f"  set {s + 1}/{n_sets} done ({time.perf_counter() - t_start:.0f} s)", flush=True)
     rows = ["P1", "P2", "P3", "P1N", "P2N", "P3N"]
     methods = list(runs[0]["methods"])
     stats = {m: {r: repetition_stats([x["methods"][m] for x in runs if x["row"] == r]) for r in rows}
              for m in methods}
-    coverage = {p: np.mean([x["coverage"] for x in runs if x["row"] == p], axis=0).tolist() for p in POINTS}
+    coverage = {p: {src: np.mean([x["coverage"] if src == "random" else x["methods"][m]["coverage"]
+                                  for x in runs if x["row"] == p], axis=0).tolist()
+                    for src, m in (("random", None), ("session", "ls_self_motion"))} for p in POINTS}
     return {"runs": runs, "stats": stats, "coverage_mean": coverage, "long_session_s": long_s,
             "seconds_motion": t_motion, "seconds": time.perf_counter() - t_start}
 
@@ -348,10 +359,10 @@ def print_part1(res: dict, n_sets: int):
             table.append(row)
         print_table(table, list(table[0]))
     print("\nLS diagnostics (mean of per-set mean error / max of per-set max error, mm)")
-    diag = {"least_squares": f"as above ({setup_duration(res)} s sessions, 500 spread samples)",
+    diag = {"least_squares": "as above: 500 random configurations in the socket (the protocol)",
             "ls_two_pass": "identify() again from the 1st result (identifiability re-analysed there)",
-            "ls_long_session": f"{res['long_session_s']:.0f} s sessions (same motions, longer), 500 spread samples",
-            "ls_iid_configurations": "500 i.i.d. random configurations in the socket (no self-motion)"}
+            "ls_self_motion": f"500 spread samples of one {setup_duration(res)} s self-motion session [3.18]",
+            "ls_self_motion_long": f"500 spread samples of one {res['long_session_s']:.0f} s self-motion session"}
     table = []
     for m, what in diag.items():
         row = {"variant": m, "what": what}
@@ -363,18 +374,22 @@ def print_part1(res: dict, n_sets: int):
     table.append({"variant": "nominal (start)", "what": "no identification", **{r: mm(s0[r], 3) for r in rows}})
     print_table(table, ["variant", "what"] + rows)
     print("\nLS noisy rows against the Cramér–Rao expectation of each set (RMS workspace error after alignment, "
-          "linearised, from the set's own Jacobian at the truth; mm, mean over sets)")
+          "linearised, from the set's own Jacobian at the truth; mm, over sets)")
     table = []
-    for r in ("P1N", "P2N", "P3N"):
-        xs = [x["methods"]["least_squares"] for x in res["runs"] if x["row"] == r]
-        obs = np.sqrt(np.mean([x["rms_workspace"] ** 2 for x in xs]))
-        exp = np.sqrt(np.mean([x["crb_rms_workspace"] ** 2 for x in xs]))
-        res.setdefault("crb_closed_chain", {})[r] = {"observed_rms_m": float(obs), "crb_rms_m": float(exp)}
-        table.append({"set": r, "observed RMS": mm(obs), "CRB-expected RMS": mm(exp), "ratio": f"{obs / exp:.2f}"})
+    for m, what in (("least_squares", "random configurations"), ("ls_self_motion", "self-motion session")):
+        for r in ("P1N", "P2N", "P3N"):
+            xs = [x["methods"][m] for x in res["runs"] if x["row"] == r]
+            obs = np.sqrt(np.mean([x["rms_workspace"] ** 2 for x in xs]))
+            exp = np.sqrt(np.mean([x["crb_rms_workspace"] ** 2 for x in xs]))
+            res.setdefault("crb_closed_chain", {}).setdefault(m, {})[r] = {"observed_rms_m": float(obs),
+                                                                           "crb_rms_m": float(exp)}
+            table.append({"data": what, "set": r, "observed RMS": mm(obs), "CRB-expected RMS": mm(exp),
+                          "ratio": f"{obs / exp:.2f}"})
     print_table(table, list(table[0]))
-    print("\nmean joint-range coverage of the sessions (fraction of 20 bins visited), q1..q7:")
+    print("\nmean joint-range coverage (fraction of 20 bins visited), q1..q7:")
     for p, c in res["coverage_mean"].items():
-        print(f"  {p}: " + " ".join(f"{v:.2f}" for v in c))
+        for src, v in c.items():
+            print(f"  {p} {src:8s}: " + " ".join(f"{x:.2f}" for x in v))
 
 
 def setup_duration(res) -> str:
@@ -523,9 +538,11 @@ def main(argv=None):
             "noise_sigma_m_per_coordinate": SIGMA, "noise_model": "true ball at socket + N(0, σ² I) per sample",
             "sockets": {p: list(setup.sphere.points[p]) for p in POINTS},
             "session_s": setup.sphere.duration_s, "long_session_s": p1["long_session_s"],
-            "motion": "simulator null-space self-motion [3.18] (pipeline.simulate.motions.sphere_self_motion), "
-                      "driven by the nominal model, projected onto each set's true robot; 500 farthest-point "
-                      "spread samples per session",
+            "motion": "500 random configurations with the true ball in the socket (uniform random starts "
+                      "within the joint limits, Gauss-Newton projection, kept if within the limits); LS also on "
+                      "500 farthest-point spread samples of the simulator's null-space self-motion [3.18] "
+                      "(pipeline.simulate.motions.sphere_self_motion, driven by the nominal model, projected "
+                      "onto each set's true robot), sessions of the configured length and LONG_FACTOR x longer",
             "truth": "simulator true_robot errors (a, d, alpha, theta) + ball error, one true robot per set; d5 nominal",
             "scale": SCALE_NOTE, "error_metric": "workspace tool-point error after rigid alignment",
             "pso": PSO},
