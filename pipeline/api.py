@@ -17,7 +17,8 @@ import numpy as np
 from pipeline.identify.least_squares import Identification, Measurements, fit_nominal_mean, identify
 from pipeline.identify.pso import identify_pso
 from pipeline.identify.sampling import spread_samples
-from pipeline.identify.validation import closed_chain_errors, error_stats, mocap_errors
+from pipeline.identify.validation import (closed_chain_errors, distance_errors, error_stats, mocap_errors,
+                                          predicted_points, socket_centres)
 from pipeline.kinematics import RobotModel, fk, load_model, tool_points, write_model_yaml
 
 __all__ = ["identify_mocap", "identify_closed_chain", "evaluate_mocap", "evaluate_closed_chain",
@@ -75,7 +76,11 @@ def evaluate_mocap(model, q, points, *, register: bool = False) -> dict:
     return {**error_stats(e), "errors": e}
 
 
-def evaluate_closed_chain(model, q, socket) -> dict:
-    """Spread (m) of the model's predicted ball positions around each socket's centre."""
-    e = closed_chain_errors(_model(model), np.asarray(q, float), np.asarray(socket, int))
-    return {**error_stats(e), "errors": e}
+def evaluate_closed_chain(model, q, socket, distances=()) -> dict:
+    """Spread (m) of the model's predicted ball positions around each socket's centre; with
+    ``distances`` ``[(a, b, metres), ...]`` also each known distance against the one between the
+    model's socket centres (``distances``: a, b, known, predicted, error)."""
+    m, q, socket = _model(model), np.asarray(q, float), np.asarray(socket, int)
+    e = closed_chain_errors(m, q, socket)
+    centres = socket_centres(predicted_points(m, q)[:, 0], socket)
+    return {**error_stats(e), "errors": e, "distances": distance_errors(centres, distances)}

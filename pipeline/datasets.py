@@ -40,6 +40,20 @@ def sphere_data(catalog, sessions: list[str]):
     return np.vstack(qs), socket, names, np.array(reps, dtype=object)
 
 
+def known_distances(catalog, name: str, spec, names: tuple[str, ...]) -> tuple[tuple[int, int, float], ...]:
+    """The dataset's ``distances:`` as ``(socket a, socket b, metres)`` over the socket order
+    ``names`` of :func:`sphere_data`."""
+    index = {nm: i for i, nm in enumerate(names)}
+    out = []
+    for dd in spec.distances:
+        if dd.points[0] not in index or dd.points[1] not in index:
+            raise InputError(f"distance between {list(dd.points)} names a point without sessions",
+                             file=catalog.config, key=f"datasets.{name}.distances",
+                             expected=f"points among {list(names)}")
+        out.append((index[dd.points[0]], index[dd.points[1]], dd.value))
+    return tuple(out)
+
+
 def static_data(catalog, sessions: list[str]):
     """Static pose tables: q, points (N, k, 3) and their frame."""
     qs, ps, frames = [], [], set()
@@ -114,15 +128,7 @@ def identify_dataset(ctx, task, *upstream):
     frame = "base"
     if method in CLOSED_CHAIN:
         q, socket, names, reps = sphere_data(cat, sessions)
-        index = {nm: i for i, nm in enumerate(names)}
-        dist = []
-        for dd in spec.distances:
-            if dd.points[0] not in index or dd.points[1] not in index:
-                raise InputError(f"distance between {list(dd.points)} names a point without sessions",
-                                 file=cat.config, key=f"datasets.{name}.distances",
-                                 expected=f"points among {list(names)}")
-            dist.append((index[dd.points[0]], index[dd.points[1]], dd.value))
-        meas = Measurements(q, socket=socket, socket_names=names, distances=tuple(dist))
+        meas = Measurements(q, socket=socket, socket_names=names, distances=known_distances(cat, name, spec, names))
         frame = "socket"
         if spec.repeat_by == "repetition":
             for r in sorted({r for r in reps if r is not None}):
@@ -236,6 +242,14 @@ def _align(mode: str, auto: bool) -> bool:
     return {"never": False, "always": True}.get(mode, auto)
 
 
+def validate_params(config) -> dict:
+    """What a validate task's result depends on in the config: the validation sets and the
+    known distances of those that are datasets (they are scored too)."""
+    known = {e: [d.model_dump() for d in config.datasets[e].distances] for e in config.validation
+             if e in config.datasets}
+    return {"validation": list(config.validation), "distances": known}
+
+
 def validate(ctx, task, *upstream):
     """Every model of this dataset (or the nominal) on every validation set."""
     cat = ctx.catalog
@@ -246,25 +260,50 @@ def validate(ctx, task, *upstream):
         models = [{"label": "nominal", "model_yaml": None, "frame": "nominal"}]
     else:
         models = upstream[0]["models"]
-    rows, samples = [], []
+    rows, samples, dist_rows = [], [], []
     for entry in ctx.config.validation:
+        known = _entry_distances(ctx, entry)
         for m in models:
-            errs = []
+            errs, balls, points = [], [], []
             for s in validation_sessions(ctx, entry):
                 spec = load_session(cat, s)
                 model = load_model(m["model_yaml"]) if m["model_yaml"] else session_model(spec)
-                e = evaluate_on_session(cat, model, s, m["frame"], m.get("tool_nominal"), m.get("align", "auto"))
+                g = validation_points(cat, model, s, m["frame"], m.get("tool_nominal"), m.get("align", "auto"))
+                e = np.linalg.norm(g["predicted"] - g["target"], axis=-1).ravel()
                 errs.append(e)
                 samples.append(pd.DataFrame({"dataset": name, "model": m["label"], "validation": entry,
                                              "session": s, "sample": np.arange(len(e)), "error": e}))
+                if known:
+                    balls.append(g["predicted"][:, 0])
+                    points += [spec.point] * len(e)
             st = V.error_stats(np.concatenate(errs))
             rows.append({"dataset": name, "model": m["label"], "validation": entry, **st})
+            if known:
+                names, pairs = known
+                socket = np.array([names.index(p) for p in points])
+                for d in V.distance_errors(V.socket_centres(np.vstack(balls), socket), pairs):
+                    dist_rows.append({"dataset": name, "model": m["label"], "validation": entry,
+                                      "point_a": names[d["a"]], "point_b": names[d["b"]],
+                                      **{k: d[k] for k in ("known", "predicted", "error")}})
+    if dist_rows:
+        write_parquet(pd.DataFrame(dist_rows), cat.results_file(f"{name}_distances"),
+                      units={"known": "m", "predicted": "m", "error": "m"}, dataset=name)
     stats = pd.DataFrame(rows)
     write_parquet(pd.concat(samples, ignore_index=True) if samples else pd.DataFrame(),
                   cat.results_file(f"{name}_errors"), units={"error": "m"}, dataset=name)
     write_parquet(stats, cat.results_file(f"{name}_validation"),
                   units={"mean": "m", "std": "m", "max": "m", "rms": "m"}, dataset=name)
-    return {"dataset": name, "stats": rows, "models": models}
+    return {"dataset": name, "stats": rows, "models": models, "distances": dist_rows}
+
+
+def _entry_distances(ctx, entry: str):
+    """``(socket names, distance triples)`` of a validation entry that is a closed-chain dataset
+    with known distances; ``None`` otherwise."""
+    spec = ctx.config.datasets.get(entry)
+    if spec is None or spec.method not in CLOSED_CHAIN or not spec.distances:
+        return None
+    names = tuple(dict.fromkeys(load_session(ctx.catalog, s).point for s in spec.sessions))   # sphere_data's order
+    return list(names), known_distances(ctx.catalog, entry, spec, names)
 
 
 def dataset_report_outputs(catalog, name: str, spec) -> list[Path]:

@@ -109,6 +109,6 @@ def tasks(ctx, name: str, spec, last: dict[str, str], val_deps: list[str]) -> di
     return {
         ik: Task(ik, identify_geometric_dataset, [last[s] for s in spec.sessions], [cat.config],
                  {"dataset": name, "spec": spec.model_dump()}, D.dataset_report_outputs(cat, name, spec), "dataset"),
-        vk: Task(vk, D.validate, [ik] + val_deps, [], {"dataset": name, "validation": ctx.config.validation},
+        vk: Task(vk, D.validate, [ik] + val_deps, [], {"dataset": name, **D.validate_params(ctx.config)},
                  [cat.results_file(f"{name}_validation")], "validation"),
     }

@@ -60,6 +60,7 @@ def build(ctx: Context, only: str | None = None) -> dict[str, Task]:
         tasks.update(t)
     val_deps = [last[s] for entry in cfg.validation for s in D.validation_sessions(ctx, entry)] if wanted_datasets else []
     validations = []
+    val_params = D.validate_params(cfg)
     for name in wanted_datasets:
         spec = cfg.datasets[name]
         if spec.method in ("geometric", "dualbase"):
@@ -73,12 +74,12 @@ def build(ctx: Context, only: str | None = None) -> dict[str, Task]:
                          {"dataset": name, "spec": spec.model_dump()}, D.dataset_report_outputs(cat, name, spec),
                          "dataset")
         vk = f"dataset/{name}/validate"
-        tasks[vk] = Task(vk, D.validate, [ik] + val_deps, [], {"dataset": name, "validation": cfg.validation},
+        tasks[vk] = Task(vk, D.validate, [ik] + val_deps, [], {"dataset": name, **val_params},
                          [cat.results_file(f"{name}_validation")], "validation")
         validations.append(vk)
     if wanted_datasets and cfg.validation:
         vk = "dataset/nominal/validate"
-        tasks[vk] = Task(vk, D.validate, val_deps, [], {"dataset": "nominal", "validation": cfg.validation},
+        tasks[vk] = Task(vk, D.validate, val_deps, [], {"dataset": "nominal", **val_params},
                          [cat.results_file("nominal_validation")], "validation")
         validations.append(vk)
     if validations:

@@ -197,6 +197,16 @@ def test_python_api_end_to_end(truth, sphere_data):
     before = api.evaluate_closed_chain(NOMINAL, q, sock)["mean"]
     after = api.evaluate_closed_chain(res.model, q, sock)["mean"]
     assert after < 1e-6 < before
+    # known distances: the truth reproduces them, a uniformly shrunk truth (no spread) does not
+    for a, b, D in distances():
+        assert np.linalg.norm(SOCKETS[a] - SOCKETS[b]) == pytest.approx(D)
+    dist = api.evaluate_closed_chain(truth, q, sock, distances=distances())
+    assert max(abs(d["error"]) for d in dist["distances"]) < 1e-9 and dist["max"] < 1e-9
+    k = 0.99
+    shrunk = truth.replace(a=truth.a * k, d=truth.d * k, tool_points=truth.tool_points * k)
+    dist = api.evaluate_closed_chain(shrunk, q, sock, distances=distances())
+    assert [d["predicted"] for d in dist["distances"]] == pytest.approx([k * D for _, _, D in distances()], rel=1e-9)
+    assert min(abs(d["error"]) for d in dist["distances"]) > 1e-3
     qm = NOMINAL.random_configurations(200, rng=11)
     r2 = api.identify_mocap(NOMINAL, qm, tool_points(truth, qm))
     assert api.evaluate_mocap(r2.model, qm, tool_points(truth, qm))["max"] < 1e-6

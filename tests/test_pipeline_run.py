@@ -31,6 +31,7 @@ def project(tmp_path_factory):
     root = tmp_path_factory.mktemp("proj")
     raw = root / "raw"
     true = perturbed(load_model("panda").with_tool_points([BALL]), seed=3)
+    (root / "true_d5.txt").write_text(repr(float(true.d[4])))
     for p, c in SOCKETS.items():
         for rep in (1, 2):
             q = socket_configurations(true, np.array(c), 150, seed=hash((p, rep)) % 2**31)
@@ -40,7 +41,7 @@ def project(tmp_path_factory):
            "datasets": {"P1": {"method": "closed_chain", "sessions": ["sph_P1_r1", "sph_P1_r2"], "repeat_by": "repetition"},
                         "Pall": {"method": "closed_chain", "sessions": sorted(x.name for x in raw.iterdir()),
                                  "distances": [{"points": ["P1", "P2"], "value": D}]}},
-           "validation": ["P1", "sph_P2_r2"]}
+           "validation": ["P1", "sph_P2_r2", "Pall"]}
     (root / "pipeline.yaml").write_text(yaml.safe_dump(cfg))
     return root
 
@@ -65,6 +66,27 @@ def test_run_writes_models_results_and_reports(project, capsys):
     assert pall["mean"] < 0.2 * nom["mean"] and pall["mean"] < 1e-5  # noise-free data: near exact
     # the report's numbers are the results' numbers
     assert f"{pall['mean'] * 1e3:.3f}" in summary
+
+
+def test_known_distances_are_validated(project):
+    """A closed-chain validation set with ``distances:`` scores each model's distance between
+    the socket centres: Pall (fitted with the distance, noise-free) reproduces it; P1 (one
+    socket, its scale pinned by the nominal d5) is off by exactly the scale d5_nominal / d5_true;
+    the report shows the table."""
+    import pandas as pd
+    d = pd.read_parquet(project / "processed/results/Pall_distances.parquet")
+    D = float(np.linalg.norm(np.subtract(SOCKETS["P1"], SOCKETS["P2"])))
+    row = d[(d.validation == "Pall") & (d.model == "pooled")].iloc[0]
+    assert (row.point_a, row.point_b) == ("P1", "P2") and row.known == pytest.approx(D)
+    assert abs(row.error) < 1e-7
+    p1 = pd.read_parquet(project / "processed/results/P1_distances.parquet")
+    scale = load_model("panda").d[4] / float((project / "true_d5.txt").read_text())
+    for _, r in p1[p1.validation == "Pall"].iterrows():     # pooled and both repetitions
+        assert r.predicted == pytest.approx(D * scale, abs=1e-6)
+    assert abs(scale - 1) * D > 1e-5                       # the check can see the scale error
+    assert (project / "processed/results/nominal_distances.parquet").exists()
+    report = (project / "reports/P1/report.md").read_text()
+    assert "Known distances on `Pall`" in report and f"{p1.iloc[0].predicted * 1e3:.3f}" in report
 
 
 def test_second_run_is_all_cached(project, capsys):

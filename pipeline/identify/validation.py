@@ -59,6 +59,25 @@ def closed_chain_errors(model: RobotModel, q: np.ndarray, socket: np.ndarray) ->
     return err
 
 
+def socket_centres(points: np.ndarray, socket: np.ndarray) -> np.ndarray:
+    """``(S, 3)`` each socket's centre: the mean of its predicted ball positions ``points``
+    ``(N, 3)`` (the centre :func:`closed_chain_errors` measures the spread around)."""
+    socket = np.asarray(socket)
+    return np.array([points[socket == s].mean(axis=0) for s in range(int(socket.max()) + 1)])
+
+
+def distance_errors(centres: np.ndarray, distances) -> list[dict[str, float]]:
+    """Per known distance ``(a, b, D)`` between sockets (METHOD.md §5): the distance between
+    the centres of sockets a and b and its error against D — the scale check of a closed chain,
+    which the spread around each centre cannot see (a uniformly shrunk robot has no spread
+    either)."""
+    out = []
+    for a, b, D in distances:
+        d = float(np.linalg.norm(centres[int(a)] - centres[int(b)]))
+        out.append({"a": int(a), "b": int(b), "known": float(D), "predicted": d, "error": d - float(D)})
+    return out
+
+
 def error_stats(errors: np.ndarray) -> dict[str, float]:
     """mean / std / max / rms / count of finite errors (metres)."""
     e = np.asarray(errors, float).ravel()

@@ -422,7 +422,9 @@ def sockets_section(models: list[dict]) -> list[str]:
     return ["", "### Socket centres (base frame, mm)", ""] + md_table(["model", "socket", "x", "y", "z"], rows)
 
 
-def report_validation(ds: str, stats: pd.DataFrame) -> list[str]:
+def report_validation(ds: str, stats: pd.DataFrame, distances: pd.DataFrame | None = None) -> list[str]:
+    """Per validation set: the position-error table and, for a closed-chain set with known
+    distances, the distance between each model's socket centres against the known one."""
     lines = []
     sub = stats[stats.dataset.isin([ds, "nominal"])]
     for entry, g in sub.groupby("validation", sort=False):
@@ -432,6 +434,15 @@ def report_validation(ds: str, stats: pd.DataFrame) -> list[str]:
         rows = [[r["dataset"], r["model"], r["n"], _fmt(r["mean"] * MM), _fmt(r["std"] * MM), _fmt(r["max"] * MM),
                  f"×{ref / r['mean']:.2f}" if np.isfinite(ref) and r["mean"] > 0 else "—"] for _, r in g.iterrows()]
         lines += md_table(["dataset", "model", "samples", "mean", "std", "max", "nominal / model"], rows)
+        d = distances[(distances.validation == entry) & distances.dataset.isin([ds, "nominal"])] \
+            if distances is not None and not distances.empty else ()
+        if len(d):
+            lines += ["", f"Known distances on `{entry}`: between the model's socket centres (the mean of its "
+                      "predicted ball positions per socket) against the configured value, mm. The spread above "
+                      "cannot see a wrong scale; this can.", ""]
+            lines += md_table(["dataset", "model", "between", "known", "model's", "error"],
+                              [[r["dataset"], r["model"], f"{r['point_a']} – {r['point_b']}", _fmt(r["known"] * MM),
+                                _fmt(r["predicted"] * MM), _fmt(r["error"] * MM)] for _, r in d.iterrows()])
     return lines
 
 
@@ -450,7 +461,7 @@ def dataset_report(catalog, ds: str, models: list[dict], stats: pd.DataFrame, fi
                    extra: dict | None = None) -> str:
     """``reports/<ds>/report.md``. ``figs``: figure key → PNG file name (in the report's folder);
     ``extra``: ``verdict`` line, ``method``, ``sessions``, ``coverage`` data, ``tool_path`` set,
-    ``notes``."""
+    ``notes``, ``distances`` (the validate tasks' known-distance rows)."""
     figs, extra = figs or {}, extra or {}
     out_dir = catalog.report_dir(ds)
     sessions = extra.get("sessions") or []
@@ -474,7 +485,7 @@ def dataset_report(catalog, ds: str, models: list[dict], stats: pd.DataFrame, fi
     lines += parameters_section(catalog, ds, models)
     lines += ["", "## Validation", "", "Every model of this dataset and the nominal one on every validation set; "
               "*nominal / model*: the improvement factor."]
-    lines += report_validation(ds, stats)
+    lines += report_validation(ds, stats, extra.get("distances"))
     reps = repetition_table(stats[stats.dataset == ds]) if not stats.empty else []
     lines += [x.replace("## Over", "### Over") for x in reps]
     for key in ("errors", "residuals", "tool_path"):
@@ -618,6 +629,7 @@ def write_reports(ctx, task, *records):
     ok.sort(key=lambda p: order.get(p["dataset"], len(order)))
     failed.sort(key=lambda r: order.get(_failed_name(r), len(order)))
     stats = pd.DataFrame([row for p in ok for row in p.get("stats", [])])
+    distances = pd.DataFrame([row for p in ok for row in p.get("distances", [])])
     models = {p["dataset"]: p.get("models", []) for p in ok if p["dataset"] != "nominal"}
     nominal_entry = next(((p.get("models") or [None])[0] for p in ok if p["dataset"] == "nominal"), None)
     with P.Renderer() as renderer:        # its workers start while the data are read
@@ -644,7 +656,8 @@ def write_reports(ctx, task, *records):
                 figs[key] = FIGURES[key]
             else:
                 extra["notes"].append(f"figure `{FIGURES[key]}` not drawn: {err}")
-        extra.update(verdict=verdict(ds, ms, stats, own=_own_sets(ctx, ds)), method=_method(ctx, ds, _pooled(ms) or {}))
+        extra.update(verdict=verdict(ds, ms, stats, own=_own_sets(ctx, ds)), method=_method(ctx, ds, _pooled(ms) or {}),
+                     distances=distances)
         atomic_write_text(cat.report_dir(ds) / "report.md", dataset_report(cat, ds, ms, stats, figs, extra))
     per_figure: dict[str, float] = {}
     for (_, key), (_, sec) in drawn.items():
