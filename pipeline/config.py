@@ -191,6 +191,17 @@ class Distance(Strict):
     value: float = Field(gt=0)          # m
 
 
+class Prior(Strict):
+    """A Gaussian prior around the nominal model (MAP identification, METHOD.md §5): the 1σ
+    manufacturing tolerance of the DH lengths (m) and angles (rad), optionally of the tool point
+    (m). Keeps weakly covered datasets from sliding far from nominal; well covered ones barely
+    notice it (docs/benchmarks_accuracy.md)."""
+
+    length: float = Field(gt=0)          # m, every a_i, d_i
+    angle: float = Field(gt=0)           # rad, every α_i, θ_i
+    tool: float | None = Field(default=None, gt=0)   # m, every tool-point coordinate (None: no prior)
+
+
 class DatasetSpec(Strict):
     method: Literal["geometric", "mocap", "closed_chain", "closed_chain_nominal_mean", "pso", "dualbase"]
     sessions: list[str] = Field(default_factory=list)
@@ -201,6 +212,7 @@ class DatasetSpec(Strict):
     validation_align: Literal["auto", "never", "always"] = "auto"  # re-register validation data (6 dof)?
     loss: Literal["linear", "soft_l1", "huber", "cauchy"] = "linear"
     max_samples: int | None = Field(default=None, gt=0)
+    prior: Prior | None = None            # closed_chain / mocap: MAP with this prior around nominal
     description: str | None = None
     dualbase_config: str | None = None   # method dualbase: its YAML (relative to this file)
     table: str | None = None             # method dualbase: the measurement CSV (default: the YAML's)
@@ -209,6 +221,8 @@ class DatasetSpec(Strict):
     def _sessions(self):
         if self.method != "dualbase" and not self.sessions:
             raise ValueError(f"method '{self.method}' needs at least one session in 'sessions'")
+        if self.prior is not None and self.method not in ("closed_chain", "mocap"):
+            raise ValueError(f"'prior' applies to methods closed_chain and mocap, not '{self.method}'")
         if self.method == "dualbase" and not self.dualbase_config:
             raise ValueError("method 'dualbase' needs 'dualbase_config' (the dualbase YAML)")
         return self

@@ -10,7 +10,7 @@ import pandas as pd
 
 from pipeline.errors import InputError
 from pipeline.identify import validation as V
-from pipeline.identify.least_squares import Measurements, fit_nominal_mean, identify
+from pipeline.identify.least_squares import Measurements, fit_nominal_mean, identify, prior_sigmas
 from pipeline.identify.pso import identify_pso
 from pipeline.identify.sampling import spread_samples
 from pipeline.io.parquet import read_parquet, write_parquet
@@ -94,14 +94,15 @@ def start_model(catalog, sessions: list[str]) -> RobotModel:
 def _run_method(method: str, start: RobotModel, meas: Measurements, spec, identify_base: bool):
     kw = {"fix": spec.fix if isinstance(spec.fix, dict) else tuple(spec.fix), "identify_base": identify_base,
           "rtol": spec.rtol}
+    prior = prior_sigmas(start, **spec.prior.model_dump()) if spec.prior else None
     if method == "closed_chain":
-        return identify(start, meas, loss=spec.loss, **kw)
+        return identify(start, meas, loss=spec.loss, prior=prior, **kw)
     if method == "closed_chain_nominal_mean":
         return fit_nominal_mean(start, meas, loss=spec.loss, **kw)
     if method == "pso":
         return identify_pso(start, meas, **kw)
     if method == "mocap":
-        return identify(start, meas, loss=spec.loss, **kw)
+        return identify(start, meas, loss=spec.loss, prior=prior, **kw)
     raise InputError(f"method '{method}' is not an optimisation method")
 
 
@@ -159,7 +160,8 @@ def identify_dataset(ctx, task, *upstream):
                   "rank": res.identifiability.rank,
                   "condition_number": float(res.identifiability.condition_number),
                   "rms_mm": res.rms * 1e3, "trusted": res.trusted, "warnings": res.warnings,
-                  "tool_nominal": start.tool_points.tolist()}
+                  "tool_nominal": start.tool_points.tolist(),
+                  **({"prior": spec.prior.model_dump()} if spec.prior else {})}
         y, u = export_model(res.model, out_dir, std=std, source=source)
         tables.append(parameters_frame(name, label, res))
         models.append({"label": label, "model_yaml": str(y), "model_urdf": str(u), "frame": frame,
@@ -170,7 +172,8 @@ def identify_dataset(ctx, task, *upstream):
                        "sockets": None if res.sockets is None else np.asarray(res.sockets).tolist(),
                        "socket_names": list(res.socket_names),
                        "correlation": np.asarray(res.correlation).tolist(), "free": res.free,
-                       "tool_nominal": start.tool_points.tolist(), "align": spec.validation_align})
+                       "tool_nominal": start.tool_points.tolist(), "align": spec.validation_align,
+                       "prior": spec.prior.model_dump() if spec.prior else None})
     write_parquet(pd.concat(tables, ignore_index=True), cat.results_file(f"{name}_parameters"),
                   units={"nominal": "m | rad", "identified": "m | rad", "delta": "m | rad", "std": "m | rad"},
                   dataset=name, method=method)

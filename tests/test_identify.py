@@ -235,3 +235,61 @@ def test_a_fixed_true_length_gives_the_true_scale(truth, sphere_data):
     known = NOMINAL.replace(d=np.where(np.arange(7) == 2, truth.d, NOMINAL.d))
     res = identify(known, Measurements(q[sock == 0], socket=sock[sock == 0]), fix=["d3"])
     assert workspace_error(res.model, truth, align=True).max() < 1e-6
+
+
+# ------------------------------------------------------------------ prior (MAP)
+def _weak_mocap(truth, n=60, spread=0.15, sigma=3e-4, seed=4):
+    """Few mocap samples in a small joint-space neighbourhood: weakly informative data."""
+    rng = np.random.default_rng(seed)
+    q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])
+    q = q0 + rng.normal(0, spread, (n, 7))
+    return Measurements(q, points=tool_points(truth, q)[:, None] + rng.normal(0, sigma, (n, 1, 3)))
+
+
+def test_prior_limits_and_noise_free_data():
+    """Noise-free data: the prior changes nothing (the data's own variance is ~0). A vague
+    prior equals no prior; a tight prior keeps every parameter at its start value."""
+    from pipeline.identify.least_squares import prior_sigmas
+    truth = perturbed(NOMINAL, seed=21)
+    q = NOMINAL.random_configurations(300, rng=5)
+    exact = Measurements(q, points=tool_points(truth, q)[:, None])
+    r = identify(NOMINAL, exact, prior=prior_sigmas(NOMINAL, 5e-4, np.radians(0.05), tool=5e-4))
+    assert workspace_error(r.model, truth).max() < 1e-6
+    weak = _weak_mocap(truth)
+    free = identify(NOMINAL, weak, point_sigma=3e-4)
+    vague = identify(NOMINAL, weak, point_sigma=3e-4, prior=prior_sigmas(NOMINAL, 10.0, 10.0, tool=10.0))
+    assert np.allclose(vague.model.parameter_vector(), free.model.parameter_vector(), atol=1e-7)
+    tight = identify(NOMINAL, weak, point_sigma=3e-4, prior=prior_sigmas(NOMINAL, 1e-9, 1e-9, tool=1e-9))
+    dx = tight.model.parameter_vector() - NOMINAL.parameter_vector()
+    assert np.abs(dx).max() < 1e-8
+    assert tight.prior and set(tight.prior) >= {"a1", "alpha2", "tool1_x"}
+
+
+def test_prior_helps_weak_data_and_reports_posterior_sigma():
+    """Weak data, truth drawn from the prior's distribution: the MAP model is better in the
+    workspace than the unregularised one, and its posterior σ are below both the prior σ and
+    the unregularised σ."""
+    from pipeline.identify.least_squares import prior_sigmas
+    errs = []
+    for seed in (31, 32, 33):
+        truth = perturbed(NOMINAL, seed=seed)
+        weak = _weak_mocap(truth, seed=seed)
+        prior = prior_sigmas(NOMINAL, 5e-4, np.radians(0.05), tool=5e-4)
+        free = identify(NOMINAL, weak, point_sigma=3e-4)
+        map_ = identify(NOMINAL, weak, point_sigma=3e-4, prior=prior)
+        assert map_.free == free.free
+        errs.append((workspace_error(free.model, truth).mean(), workspace_error(map_.model, truth).mean()))
+        for nm in map_.free:
+            if nm in prior:
+                assert map_.std[nm] < prior[nm] and map_.std[nm] <= free.std[nm] * (1 + 1e-9)
+    free_e, map_e = np.mean(errs, axis=0)
+    assert map_e < 0.5 * free_e
+
+
+def test_prior_rejects_bad_input():
+    q = NOMINAL.random_configurations(50, rng=5)
+    meas = Measurements(q, points=tool_points(NOMINAL, q)[:, None])
+    with pytest.raises(ValueError, match="unknown parameters"):
+        identify(NOMINAL, meas, prior={"a99": 1e-3})
+    with pytest.raises(ValueError, match="positive"):
+        identify(NOMINAL, meas, prior={"a1": 0.0})

@@ -40,7 +40,8 @@ def project(tmp_path_factory):
     cfg = {"robot": "panda",
            "datasets": {"P1": {"method": "closed_chain", "sessions": ["sph_P1_r1", "sph_P1_r2"], "repeat_by": "repetition"},
                         "Pall": {"method": "closed_chain", "sessions": sorted(x.name for x in raw.iterdir()),
-                                 "distances": [{"points": ["P1", "P2"], "value": D}]}},
+                                 "distances": [{"points": ["P1", "P2"], "value": D}],
+                                 "prior": {"length": 5e-4, "angle": 8.7e-4}}},
            "validation": ["P1", "sph_P2_r2", "Pall"]}
     (root / "pipeline.yaml").write_text(yaml.safe_dump(cfg))
     return root
@@ -74,6 +75,7 @@ def test_known_distances_are_validated(project):
     socket, its scale pinned by the nominal d5) is off by exactly the scale d5_nominal / d5_true;
     the report shows the table."""
     import pandas as pd
+    assert run(project, scheduler="sync") == 0      # cached when the first test ran
     d = pd.read_parquet(project / "processed/results/Pall_distances.parquet")
     D = float(np.linalg.norm(np.subtract(SOCKETS["P1"], SOCKETS["P2"])))
     row = d[(d.validation == "Pall") & (d.model == "pooled")].iloc[0]
@@ -87,6 +89,32 @@ def test_known_distances_are_validated(project):
     assert (project / "processed/results/nominal_distances.parquet").exists()
     report = (project / "reports/P1/report.md").read_text()
     assert "Known distances on `Pall`" in report and f"{p1.iloc[0].predicted * 1e3:.3f}" in report
+
+
+def test_prior_is_used_and_reported(project):
+    """Pall has a prior: noise-free data stay exact (checked above), the report says so, and
+    the exported model records it."""
+    assert run(project, scheduler="sync") == 0
+    report = (project / "reports/Pall/report.md").read_text()
+    assert "- prior (MAP around nominal, 1σ): 0.5 mm on the DH lengths, 0.0498473° on the DH angles" in report
+    assert "prior" not in (project / "reports/P1/report.md").read_text().split("## Identifiability")[0]
+    meta = yaml.safe_load((project / "reports/Pall/model.yaml").read_text())
+    assert meta["source"]["prior"] == {"length": 5e-4, "angle": 8.7e-4, "tool": None}
+
+
+def test_prior_on_a_method_without_it_is_a_config_error(tmp_path):
+    from pipeline.config import PipelineFile, load_yaml
+    from pipeline.errors import InputError
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump({"datasets": {"G": {"method": "geometric", "sessions": ["c1"],
+                                                       "prior": {"length": 1e-3, "angle": 1e-3}}}}))
+    with pytest.raises(InputError) as info:
+        load_yaml(PipelineFile, path)
+    assert str(path) in str(info.value) and "prior" in str(info.value) and "geometric" in str(info.value)
+    path.write_text(yaml.safe_dump({"datasets": {"C": {"method": "closed_chain", "sessions": ["s"],
+                                                       "prior": {"length": -1, "angle": 1e-3}}}}))
+    with pytest.raises(InputError, match="length"):
+        load_yaml(PipelineFile, path)
 
 
 def test_second_run_is_all_cached(project, capsys):

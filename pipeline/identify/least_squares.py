@@ -81,6 +81,7 @@ class Identification:
     message: str = ""
     warnings: list[str] = field(default_factory=list)
     std_inflation: float = 1.0            # variance factor for correlated residuals
+    prior: dict[str, float] = field(default_factory=dict)   # prior 1σ around the start (MAP), m | rad
 
     @property
     def trusted(self) -> bool:
@@ -127,7 +128,23 @@ class _Problem:
                 raise ValueError("closed chain: the model must have exactly one tool (ball) point")
             self.S = int(meas.socket.max()) + 1
         self.free_model = np.ones(self.P, bool)
+        self.prior_w = np.zeros(0)            # weights of the prior rows (none until set_prior)
+        self.prior_idx = np.zeros(0, int)
         self._cache = (None, None, None)
+
+    def set_prior(self, sigma: np.ndarray, s: float) -> None:
+        """Gaussian prior rows ``(x − x_start) · s/σ_prior`` for every parameter with a finite
+        ``sigma`` (MAP, METHOD.md §5 "a prior"); ``s``: the residual standard deviation of the
+        unregularised fit in weighted units, so that data and prior are weighed by their own
+        variances (the data rows are ``r/point_sigma``, whose variance is s²)."""
+        sigma = np.asarray(sigma, float)
+        self.prior_idx = np.flatnonzero(np.isfinite(sigma))
+        self.prior_w = s / sigma[self.prior_idx]
+        self._cache = (None, None, None)
+
+    @property
+    def n_prior(self) -> int:
+        return len(self.prior_idx)
 
     # full vector: model params (P) then sockets (3S)
     def split(self, full):
@@ -163,6 +180,11 @@ class _Problem:
                 rows_r.append(np.array([(L - D) * self.wd]))
                 rows_J.append(row[None])
             r, Jf = np.concatenate(rows_r), np.vstack(rows_J)
+        if self.n_prior:
+            Jp = np.zeros((self.n_prior, Jf.shape[1]))
+            Jp[np.arange(self.n_prior), self.prior_idx] = self.prior_w
+            r = np.concatenate([r, (xm - self.x_model0)[self.prior_idx] * self.prior_w])
+            Jf = np.vstack([Jf, Jp])
         self._cache = (key, r, Jf)
         return r, Jf
 
@@ -220,6 +242,7 @@ def _forced(start: RobotModel, meas: Measurements, fix, identify_base: bool) -> 
 
 def _analyse_at(prob: "_Problem", full: np.ndarray, names, forced, rtol) -> Identifiability:
     _, J = prob.evaluate(full)
+    J = J[: len(J) - prob.n_prior]          # the data decide what is identifiable, not the prior
     preferred = [nm for nm in names if nm.startswith(("tool", "base_"))]
     return analyse(J[:, : prob.P], names, nuisance=J[:, prob.P:] if prob.S else None,
                    rtol=rtol, forced_fixed=forced, preferred=preferred)
@@ -244,7 +267,7 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
              loss: str = "linear", f_scale: float | None = None, point_sigma: float = 1e-4,
              distance_sigma: float = 1e-5, max_nfev: int = 200, method: str | None = None,
              rtol: float = RTOL, socket_init: np.ndarray | None = None,
-             refine: bool = True) -> Identification:
+             refine: bool = True, prior: dict[str, float] | None = None) -> Identification:
     """Least-squares identification of the identifiable parameters [4.5].
 
     ``start``: the starting (nominal) model, also the values of fixed parameters. ``fix``:
@@ -254,6 +277,10 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     with ``f_scale`` in metres. ``point_sigma`` / ``distance_sigma``: the 1σ of a point and of a
     known distance (they weight the two kinds of residual). ``refine``: re-analyse the
     identifiability at the solution and solve again when more parameters are identifiable there.
+    ``prior``: parameter name → 1σ (m | rad) of a Gaussian prior around its start value (the
+    manufacturing tolerance; :func:`prior_sigmas`); the fit is then the maximum a posteriori
+    estimate, the data weighed by the residual variance of the unregularised fit, and the
+    reported σ are the posterior ones. The identifiability (what is fixed) is still the data's.
 
     Standard deviations: ``s² (JᵀJ)⁻¹`` inflated by ``(1 + ρ)/(1 − ρ)`` where ρ is the lag-1
     autocorrelation of the point residuals in sample order — time-correlated errors (socket
@@ -303,10 +330,25 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
                                                   else REFINE_LENGTH_STD) for nm in added)
             if sol2.status > 0 and sol2.cost <= sol.cost and ok:
                 sol, full, free_idx, ident = sol2, full2, idx2, again
+    dof = max(n_rows - len(free_idx), 1)
+    if prior:
+        unknown = sorted(set(prior) - set(names))
+        bad = {nm: v for nm, v in prior.items() if not (np.isfinite(v) and v > 0)}
+        if unknown or bad:
+            raise ValueError(f"prior: unknown parameters {unknown}" if unknown else
+                             f"prior: every 1σ must be a positive number, got {bad}")
+        r1, _ = prob.evaluate(full)
+        s_fit = float(np.sqrt(r1 @ r1 / dof))
+        sigma = np.full(prob.P, np.inf)
+        sigma[[names.index(nm) for nm in prior]] = list(prior.values())
+        prob.set_prior(sigma, max(s_fit, 1e-12))
+        sol, full, free_idx = solve(ident.kept, full)      # from the unregularised solution
+        nfev += int(sol.nfev)
     r, J = prob.evaluate(full)
     Jfree = J[:, free_idx]
-    dof = max(n_rows - len(free_idx), 1)
-    s2 = float(r @ r) / dof
+    # the noise variance is the data's (prior rows excluded): with the prior rows in J the
+    # covariance below is then the posterior one
+    s2 = s_fit ** 2 if prior else float(r @ r) / dof
     inflation = _correlation_inflation(prob.point_residual_vectors(full))
     try:
         cov = inflation * s2 * np.linalg.inv(Jfree.T @ Jfree)
@@ -329,11 +371,27 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
         socket_names=meas.socket_names, socket_std=sd[ident.rank:].reshape(S, 3) if S else None,
         rms_start=float(np.sqrt(np.nanmean(res0 ** 2))), rms=float(np.sqrt(np.nanmean(res ** 2))),
         n_samples=len(meas.q), nfev=nfev, seconds=time.perf_counter() - t0,
-        success=bool(sol.status > 0), message=str(sol.message), std_inflation=inflation)
+        success=bool(sol.status > 0), message=str(sol.message), std_inflation=inflation,
+        prior=dict(prior or {}))
     out.warnings.extend(check_plausible(start, model, ident, out))
     if n_rows < MIN_REDUNDANCY * len(free_idx):
         out.warnings.append(f"untrusted: too few measurements ({n_rows} residuals for {len(free_idx)} unknowns, "
                             f"fewer than {MIN_REDUNDANCY}× redundancy): the fit can match them without being right")
+    return out
+
+
+def prior_sigmas(model: RobotModel, length: float, angle: float, tool: float | None = None) -> dict[str, float]:
+    """A prior (for :func:`identify`) of 1σ ``length`` (m) on every a_i, d_i, ``angle`` (rad) on
+    every α_i, θ_i and, if given, ``tool`` (m) on every tool-point coordinate."""
+    out = {}
+    for nm in model.parameter_names():
+        kind = nm.rstrip("0123456789")
+        if kind in LENGTH_PARAMS:
+            out[nm] = float(length)
+        elif kind in ("alpha", "theta"):
+            out[nm] = float(angle)
+        elif tool is not None and nm.startswith("tool"):
+            out[nm] = float(tool)
     return out
 
 

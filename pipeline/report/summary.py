@@ -471,6 +471,12 @@ def dataset_report(catalog, ds: str, models: list[dict], stats: pd.DataFrame, fi
                      f"{', '.join(f'`{s}`' for s in sessions)}" if sessions else ""))
     if extra.get("verdict"):
         lines.append("- verdict: " + extra["verdict"].split(":", 1)[-1].strip() if ":" in extra["verdict"] else extra["verdict"])
+    prior = (_pooled(models) or {}).get("prior")
+    if prior:
+        lines.append(f"- prior (MAP around nominal, 1σ): {prior['length'] * MM:g} mm on the DH lengths, "
+                     f"{np.degrees(prior['angle']):g}° on the DH angles"
+                     + (f", {prior['tool'] * MM:g} mm on the tool point" if prior.get("tool") else "")
+                     + "; the σ below are posterior")
     lines.append("- models: " + ", ".join(f"[`{m['label']}`]({_rel(m['model_yaml'], out_dir)})"
                                          for m in models if m.get("model_yaml")))
     lines += ["", "## Identifiability", "",
