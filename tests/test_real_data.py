@@ -84,10 +84,25 @@ def test_mukca_one_placement_makes_fk_consistent_on_the_others(real):
                 assert model < 0.2e-3                                  # in-sample 0.15–0.19 mm
             else:
                 assert model < 0.3e-3 and model < nominal / 10, (train, val)   # held out: 0.18–0.27 mm
-    # the same numbers as the script's own evaluation (same definition of the spread)
+    # the pipeline's distance table against FK computed here from the raw joints and model.yaml
+    from pipeline.config import SessionFile, load_yaml
+    from pipeline.io.joint_logs import read_joints
+    from pipeline.kinematics import load_model, tool_points
     rows = {(r["model"], r["validation"]): r for r in real["out"]["extras"]["mukca_panda_3"]}
+    checked = 0
     for (model, val), r in rows.items():
         assert r["spread_mean_mm"] == pytest.approx(cell(df, model, val) * 1e3, abs=1e-9)
+        if model == "nominal" or not model.startswith("panda_3__") or checked >= 4:
+            continue
+        m = load_model(real["root"] / "reports" / "mukca_panda_3" / model / "model.yaml")
+        centres = []
+        for sname in cfg["datasets"][val]["sessions"]:
+            spec = load_yaml(SessionFile, real["root"] / "raw" / sname / "session.yaml")
+            q = read_joints(spec.joints, real["root"] / "raw" / sname, m.joint_names).q
+            centres.append(tool_points(m, q).reshape(len(q), -1, 3)[:, 0].mean(axis=0))
+        assert r["distance_mm"] == pytest.approx(np.linalg.norm(centres[0] - centres[1]) * 1e3, abs=1e-9)
+        checked += 1
+    assert checked == 4
 
 
 def test_mukca_hole_to_hole_distance_is_50_mm_on_held_out_placements(real):

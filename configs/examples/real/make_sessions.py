@@ -287,35 +287,29 @@ def write_tiago(ext: Path, raw: Path, configs: Path) -> Path:
 
 
 # --------------------------------------------------------------------------- evaluation extras
-def hole_distances(raw: Path, reports: Path, config: Path) -> list[dict]:
-    """Per model (pooled) × placement: predicted centre of each hole (mean of the model's ball
-    positions), their distance vs 50 mm, and the mean spread around the centres."""
-    from pipeline.config import PipelineFile, SessionFile, load_yaml
-    from pipeline.io.joint_logs import read_joints
-    from pipeline.kinematics import load_model, tool_points
+def hole_distances(processed: Path, config: Path) -> list[dict]:
+    """Per model (nominal and each dataset's pooled one) × placement, from the pipeline's
+    results: the distance between the two predicted hole centres (``<ds>_distances.parquet``)
+    and the spread around the centres (``<ds>_validation.parquet``)."""
+    import pandas as pd
+
+    from pipeline.config import PipelineFile, load_yaml
 
     cfg = load_yaml(PipelineFile, config)
-    robot = load_model(cfg.robot)
-    models = {"nominal": robot}
-    for ds in cfg.datasets:
-        y = reports / ds / "model.yaml"
-        if y.exists():
-            models[ds] = load_model(y)
-    q_of = {}
-    for entry in cfg.validation:
-        qs = []
-        for s in cfg.datasets[entry].sessions:
-            spec = load_yaml(SessionFile, raw / s / "session.yaml")
-            qs.append(read_joints(spec.joints, raw / s, robot.joint_names).q)
-        q_of[entry] = qs
     rows = []
-    for label, m in models.items():
-        for entry, qs in q_of.items():
-            p = [tool_points(m, q).reshape(len(q), -1, 3)[:, 0] for q in qs]
-            c = [x.mean(axis=0) for x in p]
-            spread = np.concatenate([np.linalg.norm(x - cc, axis=1) for x, cc in zip(p, c)])
-            rows.append({"model": label, "validation": entry, "distance_mm": float(np.linalg.norm(c[0] - c[1]) * 1e3),
-                         "spread_mean_mm": float(spread.mean() * 1e3), "spread_max_mm": float(spread.max() * 1e3)})
+    for ds in ["nominal", *cfg.datasets]:
+        dist_file, val_file = (processed / "results" / f"{ds}_{k}.parquet" for k in ("distances", "validation"))
+        if not (dist_file.exists() and val_file.exists()):
+            continue
+        dist, val = pd.read_parquet(dist_file), pd.read_parquet(val_file)
+        label = "nominal" if ds == "nominal" else "pooled"
+        for entry in cfg.validation:
+            d = dist[(dist.model == label) & (dist.validation == entry)]
+            v = val[(val.model == label) & (val.validation == entry)]
+            if len(d) and len(v):
+                rows.append({"model": ds, "validation": entry, "distance_mm": float(d.predicted.iloc[0] * 1e3),
+                             "spread_mean_mm": float(v["mean"].iloc[0] * 1e3),
+                             "spread_max_mm": float(v["max"].iloc[0] * 1e3)})
     return rows
 
 
@@ -445,7 +439,7 @@ def run_all(raw: Path, configs: list[Path], processed: Path, reports: Path, sche
         codes[name] = run_pipeline(config=c, raw=raw, processed=processed / name, reports=reports / name,
                                    scheduler=scheduler, verbose=False)
         if name.startswith("mukca_"):
-            rows = hole_distances(raw, reports / name, c)
+            rows = hole_distances(processed / name, c)
             extras[name] = rows
             summaries[name] = mukca_summary(rows, c)
             lines += [f"## {name}", "", "Per model (mm):", ""]
