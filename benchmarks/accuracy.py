@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.geometry import fit_rigid_transform, transform_points
-from pipeline.identify.least_squares import Measurements, fit_nominal_mean, identify, prepare
+from pipeline.identify.least_squares import Measurements, fit_nominal_mean, identify, prepare, prior_sigmas
 from pipeline.identify.pso import identify_pso
 from pipeline.identify.sampling import spread_samples
 from pipeline.identify.validation import joint_coverage, repetition_stats
@@ -230,7 +230,8 @@ def simulate_motion_sets(nominal, setup: Setup, n_sets: int, long_factor: int):
     return {k: (q[i][session], q[i]) for i, k in enumerate(keys)}, float(t[-1])
 
 
-def identify_all(nominal, true, meas: Measurements, noise: float, q_valid, pso_seed: int, do_pso: bool):
+def identify_all(nominal, true, meas: Measurements, noise: float, q_valid, pso_seed: int, do_pso: bool,
+                 prior: dict | None = None):
     """Every method on one motion set → ``{method: (error stats, info)}``."""
     out = {}
     ps = noise if noise > 0 else 1e-4
@@ -259,6 +260,9 @@ def identify_all(nominal, true, meas: Measurements, noise: float, q_valid, pso_s
     t0 = time.perf_counter()
     two = record("ls_two_pass", identify(ls.model, meas, point_sigma=ps), time.perf_counter() - t0)
     out["ls_two_pass"]["fixed"] = list(two.identifiability.fixed)
+    if prior:   # diagnostic: the optional prior around nominal (MAP)
+        t0 = time.perf_counter()
+        record("ls_prior", identify(nominal, meas, point_sigma=ps, prior=prior), time.perf_counter() - t0)
     return out
 
 
@@ -282,6 +286,9 @@ def part1(nominal, setup: Setup, n_sets: int, do_pso: bool):
     q_valid = nominal.random_configurations(N_VALID, rng=rng_for(setup.seed, "accuracy_validation"))
     motion, long_s = simulate_motion_sets(nominal, setup, n_sets, LONG_FACTOR)
     t_motion = time.perf_counter() - t_start
+    # the simulator's true-robot error sizes as the prior's 1σ (the truth is drawn from it)
+    prior = prior_sigmas(nominal, setup.true_robot.length_sigma, np.radians(setup.true_robot.angle_sigma_deg),
+                         tool=setup.ball_sigma)
     runs = []          # one record per (point, noise, set)
     for s in range(n_sets):
         true = draw_truth(nominal, setup, rng_for(setup.seed, f"accuracy_truth_{s}"), keep_d5=True)
@@ -299,7 +306,8 @@ def part1(nominal, setup: Setup, n_sets: int, do_pso: bool):
                 targets = centre + (noise_draw if noisy else 0.0)
                 q = {k: onto_socket(true, v, targets) for k, v in sources.items()}
                 meas = Measurements(q["random"], socket=np.zeros(N_CONF, int), socket_names=(p,))
-                res = identify_all(nominal, true, meas, SIGMA if noisy else 0.0, q_valid, pso_seed=s, do_pso=do_pso)
+                res = identify_all(nominal, true, meas, SIGMA if noisy else 0.0, q_valid, pso_seed=s, do_pso=do_pso,
+                                   prior=prior)
                 res["ls_self_motion"] = ls_only(nominal, true, q["session"], noisy, q_valid)
                 res["ls_self_motion_long"] = ls_only(nominal, true, q["long_session"], noisy, q_valid)
                 if noisy:
@@ -361,6 +369,7 @@ def print_part1(res: dict, n_sets: int):
     print("\nLS diagnostics (mean of per-set mean error / max of per-set max error, mm)")
     diag = {"least_squares": "as above: 500 random configurations in the socket (the protocol)",
             "ls_two_pass": "identify() again from the 1st result (identifiability re-analysed there)",
+            "ls_prior": "MAP: prior 1σ = the true-robot error sizes (lengths, angles, ball)",
             "ls_self_motion": f"500 spread samples of one {setup_duration(res)} s self-motion session [3.18]",
             "ls_self_motion_long": f"500 spread samples of one {res['long_session_s']:.0f} s self-motion session"}
     table = []

@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from accuracy import POINTS, draw_truth, load_setup, provenance, start_configuration, workspace_error
-from pipeline.identify.least_squares import Measurements, identify
+from pipeline.identify.least_squares import Measurements, identify, prior_sigmas
 from pipeline.identify.sampling import spread_samples
 from pipeline.identify.validation import joint_coverage
 from pipeline.kinematics import load_model
@@ -115,6 +115,7 @@ def main(argv=None):
     runs, n_arms = [], SESSIONS_PER_SOCKET * replicates
     with single_core():
         true = draw_truth(nominal, setup, rng_for(setup.seed, "coverage_truth"))
+        prior = prior_sigmas(nominal, setup.true_robot.length_sigma, np.radians(setup.true_robot.angle_sigma_deg))
         q_valid = nominal.random_configurations(N_VALID, rng=rng_for(setup.seed, "coverage_validation"))
         ball_model = true   # the simulator drives the TRUE robot (ball held by the socket)
         centres = np.array([start_configuration(ball_model, c, setup.sphere, rng_for(setup.seed, f"coverage_centre_{p}"))
@@ -131,6 +132,9 @@ def main(argv=None):
                 meas = Measurements(Q_all[idx], socket=S_all[idx], socket_names=POINTS, distances=D)
                 res = identify(nominal, meas, point_sigma=max(sigma, 1e-6))
                 e = workspace_error(res.model, true, q_valid)
+                # the same data with the optional prior (1σ = the simulator's true-robot error sizes)
+                e_prior = workspace_error(identify(nominal, meas, point_sigma=max(sigma, 1e-6), prior=prior).model,
+                                          true, q_valid)
                 cov, _ = joint_coverage(Q_all, nominal.q_min, nominal.q_max, bins=BINS)
                 per_session = np.array([joint_coverage(q[k][a], nominal.q_min, nominal.q_max, bins=BINS)[0]
                                         for k in range(3) for a in arms])          # (15, n)
@@ -144,6 +148,7 @@ def main(argv=None):
                              "visited_range_fraction": (np.ptp(Q_all, axis=0) / (nominal.q_max - nominal.q_min)).tolist(),
                              "allowed_range_fraction": float(np.mean(box / (nominal.q_max - nominal.q_min))),
                              "error_mean": float(e.mean()), "error_max": float(e.max()),
+                             "error_mean_prior": float(e_prior.mean()), "error_max_prior": float(e_prior.max()),
                              "rank": res.identifiability.rank, "candidates": len(res.identifiability.names),
                              "condition_number": res.identifiability.condition_number,
                              "fixed": list(res.identifiability.fixed), "rms": res.rms, "trusted": res.trusted,
@@ -157,6 +162,8 @@ def main(argv=None):
                        "session_coverage_min": float(np.min([r["session_coverage_min"] for r in rs])),
                        "error_mean": float(np.mean([r["error_mean"] for r in rs])),
                        "error_max": float(np.max([r["error_max"] for r in rs])),
+                       "error_mean_prior": float(np.mean([r["error_mean_prior"] for r in rs])),
+                       "error_nominal": float(workspace_error(nominal, true, q_valid).mean()),
                        "rank": int(np.median([r["rank"] for r in rs])),
                        "condition_number": float(np.median([r["condition_number"] for r in rs]))})
     thr = threshold(runs)
@@ -166,7 +173,8 @@ def main(argv=None):
     rows = [{"f": f"{lv['fraction']:g}", "coverage (min joint)": f"{lv['coverage_min']:.2f}",
              "coverage (mean)": f"{lv['coverage_mean']:.2f}",
              "worst session, worst joint": f"{lv['session_coverage_min']:.2f}", "mean error mm": f"{lv['error_mean'] * 1e3:.4f}",
-             "max error mm": f"{lv['error_max'] * 1e3:.3f}", "rank": lv["rank"],
+             "max error mm": f"{lv['error_max'] * 1e3:.3f}",
+             "mean error with prior mm": f"{lv['error_mean_prior'] * 1e3:.4f}", "rank": lv["rank"],
              "cond": f"{lv['condition_number']:.3g}", "≤ 0.1 mm": "yes" if lv["error_mean"] <= TARGET else "no"}
             for lv in levels]
     print("\nWorkspace error vs null-space coverage (Pall: 3 sockets × 5 sessions, known distances; mean over "
@@ -182,6 +190,9 @@ def main(argv=None):
           + (f"{thr_session:.2f}" if thr_session is not None else "not reached")
           + f" (with f = {levels[-1]['fraction']:g} the worst session still covers only "
             f"{levels[-1]['session_coverage_min']:.2f} of its worst joint)")
+    print(f"nominal model: {levels[0]['error_nominal'] * 1e3:.3f} mm mean error; 'with prior': the same data "
+          f"identified with identify(prior=prior_sigmas(nominal, {setup.true_robot.length_sigma * 1e3:g} mm, "
+          f"{setup.true_robot.angle_sigma_deg:g}°)) — the simulator's true-robot error sizes")
     print(f"plot: {png.relative_to(ROOT)}; total {seconds:.0f} s")
     write_json("coverage", {
         "quick": args.quick, "config": setup.source, "seed": setup.seed, "provenance": provenance(),
