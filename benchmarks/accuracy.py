@@ -29,6 +29,7 @@ from pipeline.geometry import fit_rigid_transform, transform_points
 from pipeline.identify.least_squares import Measurements, fit_nominal_mean, identify, prepare, prior_sigmas
 from pipeline.identify.pso import identify_pso
 from pipeline.identify.sampling import spread_samples
+from pipeline.identify.uncertainty import prediction_sigma
 from pipeline.identify.validation import joint_coverage, repetition_stats
 from pipeline.kinematics import identification_jacobian, load_model, tool_points
 from pipeline.simulate import motions
@@ -181,18 +182,7 @@ def expected_workspace_rms(true, q, kept, q_valid, sigma) -> float:
     _, J = identification_jacobian(true, q)
     Jf = np.hstack([J[:, 0][..., idx].reshape(-1, p), np.tile(-np.eye(3), (N, 1))])
     C = sigma ** 2 * np.linalg.pinv(Jf.T @ Jf, rcond=1e-10)[:p, :p]
-    _, Jv = identification_jacobian(true, q_valid)
-    Jv = Jv[:, 0][..., idx].reshape(-1, p)
-    pv = tool_points(true, q_valid)
-    M = len(pv)
-    A = np.zeros((M, 3, 6))
-    A[:, :, :3] = np.eye(3)
-    A[:, 0, 4], A[:, 0, 5] = pv[:, 2], -pv[:, 1]      # δp = t + ω × p  →  −[p]× ω
-    A[:, 1, 3], A[:, 1, 5] = -pv[:, 2], pv[:, 0]
-    A[:, 2, 3], A[:, 2, 4] = pv[:, 1], -pv[:, 0]
-    Q, _ = np.linalg.qr(A.reshape(-1, 6))
-    JvP = Jv - Q @ (Q.T @ Jv)
-    return float(np.sqrt(np.einsum("ip,pq,iq->", JvP, C, JvP) / M))
+    return prediction_sigma(true, kept, C, q_valid, rigid_free=True)
 
 
 def provenance() -> dict:

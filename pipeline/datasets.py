@@ -160,6 +160,7 @@ def identify_dataset(ctx, task, *upstream):
                   "rank": res.identifiability.rank,
                   "condition_number": float(res.identifiability.condition_number),
                   "rms_mm": res.rms * 1e3, "trusted": res.trusted, "warnings": res.warnings,
+                  "workspace_sigma_mm": res.workspace_sigma * 1e3, "workspace_correction_mm": res.workspace_correction * 1e3,
                   "tool_nominal": start.tool_points.tolist(),
                   **({"prior": spec.prior.model_dump()} if spec.prior else {})}
         y, u = export_model(res.model, out_dir, std=std, source=source)
@@ -173,7 +174,8 @@ def identify_dataset(ctx, task, *upstream):
                        "socket_names": list(res.socket_names),
                        "correlation": np.asarray(res.correlation).tolist(), "free": res.free,
                        "tool_nominal": start.tool_points.tolist(), "align": spec.validation_align,
-                       "prior": spec.prior.model_dump() if spec.prior else None})
+                       "prior": spec.prior.model_dump() if spec.prior else None,
+                       "workspace_sigma": res.workspace_sigma, "workspace_correction": res.workspace_correction})
     write_parquet(pd.concat(tables, ignore_index=True), cat.results_file(f"{name}_parameters"),
                   units={"nominal": "m | rad", "identified": "m | rad", "delta": "m | rad", "std": "m | rad"},
                   dataset=name, method=method)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
+from pipeline.identify import uncertainty as U
 from pipeline.identify.identifiability import RTOL, Identifiability, analyse
 from pipeline.kinematics import identification_jacobian, tool_points
 from pipeline.kinematics.model import RobotModel
@@ -33,6 +34,7 @@ MAX_ANGLE_STEP = np.radians(3.0)   # DH angles
 MAX_TOOL_STEP = 0.05         # m: a tool point moving further means the tool definition is wrong
 REFINE_LENGTH_STD = 5e-4    # m: a parameter added by the second pass must be this well determined …
 REFINE_ANGLE_STD = np.radians(0.05)   # … rad
+MIN_IMPROVEMENT = 2.0        # expected start-model / identified error ratio below which a fit is doubtful
 MIN_PIN_LENGTH = 1e-3         # m: a fixed length at least this long pins a closed chain's scale
 MIN_REDUNDANCY = 3           # residuals per estimated unknown below which a fit is not trusted
 
@@ -82,6 +84,8 @@ class Identification:
     warnings: list[str] = field(default_factory=list)
     std_inflation: float = 1.0            # variance factor for correlated residuals
     prior: dict[str, float] = field(default_factory=dict)   # prior 1σ around the start (MAP), m | rad
+    workspace_sigma: float = float("nan")       # RMS 1σ of the predicted tool points over the joint range, m
+    workspace_correction: float = float("nan")  # RMS change of those predictions from the start model, m
 
     @property
     def trusted(self) -> bool:
@@ -373,11 +377,32 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
         n_samples=len(meas.q), nfev=nfev, seconds=time.perf_counter() - t0,
         success=bool(sol.status > 0), message=str(sol.message), std_inflation=inflation,
         prior=dict(prior or {}))
+    _workspace_check(out, cov[: ident.rank, : ident.rank], rigid_free=meas.kind == "closed_chain")
     out.warnings.extend(check_plausible(start, model, ident, out))
     if n_rows < MIN_REDUNDANCY * len(free_idx):
         out.warnings.append(f"untrusted: too few measurements ({n_rows} residuals for {len(free_idx)} unknowns, "
                             f"fewer than {MIN_REDUNDANCY}× redundancy): the fit can match them without being right")
     return out
+
+
+def _workspace_check(res: Identification, cov: np.ndarray, rigid_free: bool) -> None:
+    """The model's position uncertainty over the joint range against the size of its correction
+    (``uncertainty``): a correction that is not clearly larger than its own 1σ is not a
+    calibration. Sets ``workspace_sigma`` / ``workspace_correction`` and adds the warnings:
+    untrusted when the model is expected to be no better than the start model, doubtful when
+    the expected improvement is below ``MIN_IMPROVEMENT``."""
+    q = U.evaluation_configurations(res.start)
+    res.workspace_correction = corr = U.correction_rms(res.start, res.model, q, rigid_free)
+    if not np.all(np.isfinite(cov)):
+        return
+    res.workspace_sigma = sig = U.prediction_sigma(res.model, res.free, cov, q, rigid_free)
+    k = U.expected_improvement(sig, corr)
+    what = (f"expected improvement over the start model ×{k:.2f} (the model's own position uncertainty "
+            f"over the joint range is 1σ {sig * 1e3:.3f} mm RMS, its correction {corr * 1e3:.3f} mm RMS)")
+    if k <= 1:
+        res.warnings.append(f"untrusted: {what}: these data do not determine it better than the start model")
+    elif k < MIN_IMPROVEMENT:
+        res.warnings.append(f"doubtful: {what}: more data or joint coverage would make it significant")
 
 
 def prior_sigmas(model: RobotModel, length: float, angle: float, tool: float | None = None) -> dict[str, float]:

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.identify.validation import repetition_stats
+from pipeline.identify.uncertainty import expected_improvement
 from pipeline.io.files import atomic_write_text
 from pipeline.io.parquet import read_parquet, write_parquet
 from pipeline.report import plots as P
@@ -247,16 +248,23 @@ def _rel(path, start) -> str:
 
 
 def identifiability_table(models: list[dict], catalog, ds: str) -> list[str]:
+    """One row per model; *workspace 1σ / correction*: the model's own position uncertainty and
+    its change from the nominal, RMS over the joint range; *expected ×*: the improvement over
+    the nominal these imply (``identify.uncertainty.expected_improvement``)."""
     rows = []
     for m in models:
         n = _n_parameters(catalog, ds, m["label"], m)
         rank = "—" if m.get("rank") is None else f"{m['rank']}" + (f" / {n}" if n else "")
+        sig, corr = (np.nan if m.get(k) is None else float(m[k]) for k in ("workspace_sigma", "workspace_correction"))
+        k = expected_improvement(sig, corr) if np.isfinite(sig) and np.isfinite(corr) else np.nan
         rows.append([m["label"], f"{m.get('samples')} / {m.get('samples_available')}",
                      f"{_fmt(m.get('rms_start', np.nan) * MM)} → {_fmt(m.get('rms', np.nan) * MM)}", rank,
                      _g(m.get("condition_number")), len(m.get("fixed") or {}),
+                     f"{_fmt(sig * MM)} / {_fmt(corr * MM)}", "—" if not np.isfinite(k) else f"×{k:.1f}",
                      "yes" if m.get("trusted", True) else "**no**", len(m.get("warnings") or [])])
     return md_table(["model", "samples used / available", "residual RMS start → end [mm]", "rank / parameters",
-                     "condition number", "fixed", "trusted", "warnings"], rows)
+                     "condition number", "fixed", "workspace 1σ / correction [mm]", "expected ×",
+                     "trusted", "warnings"], rows)
 
 
 def axes_section(models: list[dict]) -> list[str]:

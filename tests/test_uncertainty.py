@@ -1,0 +1,104 @@
+"""Workspace uncertainty of an identified model (pipeline.identify.uncertainty) against
+independent truths: rigid motions, Monte Carlo over parameters and over noise draws."""
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from pipeline.geometry import make_transform
+from pipeline.identify import uncertainty as U
+from pipeline.identify.least_squares import Measurements, identify
+from pipeline.kinematics import load_model, tool_points
+from strategies import robot_models
+from synthetic import perturbed
+
+NOMINAL = load_model("panda").with_tool_points([[0.0, 0.0, 0.15]])
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(3, 40))
+def test_rigid_motion_basis_spans_every_small_rigid_motion(seed, n):
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-1, 1, (n, 3))
+    Q = U.rigid_motion_basis(p)
+    assert np.allclose(Q.T @ Q, np.eye(6), atol=1e-10)
+    t, w = rng.normal(size=3), rng.normal(size=3)
+    dp = (t + np.cross(w, p)).ravel()
+    assert np.linalg.norm(dp - Q @ (Q.T @ dp)) < 1e-9 * np.linalg.norm(dp)
+    other = rng.normal(size=3 * n)                 # a general displacement is not all rigid
+    assert np.linalg.norm(other - Q @ (Q.T @ other)) > 0.1 * np.linalg.norm(other)
+
+
+@settings(max_examples=15, deadline=None)
+@given(model=robot_models(max_joints=6, max_tool_points=2), seed=st.integers(0, 2**31 - 1))
+def test_prediction_sigma_matches_monte_carlo_over_parameters(model, seed):
+    """Linear propagation against the spread of FK over parameter draws from the covariance."""
+    rng = np.random.default_rng(seed)
+    names = [nm for nm in model.parameter_names() if not nm.startswith("base_")]
+    idx = [model.parameter_names().index(nm) for nm in names]
+    A = rng.normal(size=(len(names), len(names)))
+    cov = (A @ A.T + np.eye(len(names))) * 1e-10            # ~10 µm / 10 µrad scale: linear regime
+    q = model.random_configurations(50, rng=seed)
+    x0 = model.parameter_vector()
+    draws = rng.multivariate_normal(np.zeros(len(names)), cov, 2000)
+    p0 = tool_points(model, q).reshape(-1, 3)
+    sq = []
+    for d in draws:
+        x = x0.copy()
+        x[idx] += d
+        sq.append(np.sum((tool_points(model.with_parameter_vector(x), q).reshape(-1, 3) - p0) ** 2) / len(p0))
+    mc = np.sqrt(np.mean(sq))
+    assert U.prediction_sigma(model, names, cov, q) == pytest.approx(mc, rel=0.1)
+
+
+def test_expected_improvement():
+    assert U.expected_improvement(0.0, 1e-3) == float("inf")
+    assert U.expected_improvement(1e-3, 1e-3) == 0.0                 # all of the correction is noise
+    assert U.expected_improvement(1e-4, np.hypot(5e-4, 1e-4)) == pytest.approx(5.0)
+
+
+def test_correction_rms_rigid_and_non_rigid():
+    q = U.evaluation_configurations(NOMINAL)
+    assert U.correction_rms(NOMINAL, NOMINAL, q) == 0.0
+    T = make_transform(Rotation.from_rotvec([0.01, -0.02, 0.03]).as_matrix(), [0.002, 0.0, -0.001])
+    moved = NOMINAL.replace(T_world_base=T @ NOMINAL.T_world_base)
+    assert U.correction_rms(NOMINAL, moved, q, rigid_free=True) < 1e-12
+    assert U.correction_rms(NOMINAL, moved, q) > 1e-3
+    truth = perturbed(NOMINAL, seed=3)
+    e = np.linalg.norm(tool_points(truth, q) - tool_points(NOMINAL, q), axis=1)
+    assert U.correction_rms(NOMINAL, truth, q) == pytest.approx(np.sqrt(np.mean(e ** 2)))
+
+
+def test_identify_reports_its_workspace_sigma_truthfully():
+    """Over noise draws on fixed configurations, the RMS workspace error of the identified
+    models equals the workspace 1σ that identify() reports (mocap, independent noise)."""
+    truth = perturbed(NOMINAL, seed=11)
+    q = NOMINAL.random_configurations(300, rng=12)
+    qv = U.evaluation_configurations(NOMINAL)
+    rng = np.random.default_rng(13)
+    sigma, errs, reported = 3e-4, [], []
+    for _ in range(30):
+        pts = tool_points(truth, q)[:, None] + rng.normal(0, sigma, (300, 1, 3))
+        r = identify(NOMINAL, Measurements(q, points=pts), point_sigma=sigma)
+        errs.append(np.mean(np.sum((tool_points(r.model, qv) - tool_points(truth, qv)) ** 2, axis=1)))
+        reported.append(r.workspace_sigma)
+    assert np.sqrt(np.mean(errs)) == pytest.approx(np.mean(reported), rel=0.2)
+    assert U.expected_improvement(r.workspace_sigma, r.workspace_correction) > 20
+    assert r.trusted and not any(w.startswith("doubtful") for w in r.warnings)
+
+
+def test_weak_data_are_flagged():
+    """Few samples in a small neighbourhood with noise: the correction is not significant, and
+    the warning says so (and the model is not better than the nominal here)."""
+    truth = perturbed(NOMINAL, seed=31)
+    rng = np.random.default_rng(4)
+    q = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8]) + rng.normal(0, 0.15, (60, 7))
+    pts = tool_points(truth, q)[:, None] + rng.normal(0, 3e-4, (60, 1, 3))
+    r = identify(NOMINAL, Measurements(q, points=pts), point_sigma=3e-4)
+    assert U.expected_improvement(r.workspace_sigma, r.workspace_correction) < 1
+    assert any(w.startswith("untrusted: expected improvement over the start model") for w in r.warnings)
+    assert not r.trusted
+    qv = U.evaluation_configurations(NOMINAL)
+    err = lambda m: np.sqrt(np.mean(np.sum((tool_points(m, qv) - tool_points(truth, qv)) ** 2, axis=1)))
+    assert err(r.model) > 0.5 * err(NOMINAL)
