@@ -24,6 +24,7 @@ import numpy as np
 from accuracy import POINTS, draw_truth, load_setup, provenance, start_configuration, workspace_error
 from pipeline.identify.least_squares import Measurements, identify, prior_sigmas
 from pipeline.identify.sampling import spread_samples
+from pipeline.identify.uncertainty import expected_improvement
 from pipeline.identify.validation import joint_coverage
 from pipeline.kinematics import load_model
 from pipeline.simulate import motions
@@ -148,6 +149,8 @@ def main(argv=None):
                              "visited_range_fraction": (np.ptp(Q_all, axis=0) / (nominal.q_max - nominal.q_min)).tolist(),
                              "allowed_range_fraction": float(np.mean(box / (nominal.q_max - nominal.q_min))),
                              "error_mean": float(e.mean()), "error_max": float(e.max()),
+                             "error_rms": float(np.sqrt(np.mean(e ** 2))), "workspace_sigma": res.workspace_sigma,
+                             "expected_improvement": expected_improvement(res.workspace_sigma, res.workspace_correction),
                              "error_mean_prior": float(e_prior.mean()), "error_max_prior": float(e_prior.max()),
                              "rank": res.identifiability.rank, "candidates": len(res.identifiability.names),
                              "condition_number": res.identifiability.condition_number,
@@ -163,6 +166,9 @@ def main(argv=None):
                        "error_mean": float(np.mean([r["error_mean"] for r in rs])),
                        "error_max": float(np.max([r["error_max"] for r in rs])),
                        "error_mean_prior": float(np.mean([r["error_mean_prior"] for r in rs])),
+                       "error_rms": float(np.sqrt(np.mean([r["error_rms"] ** 2 for r in rs]))),
+                       "workspace_sigma": float(np.sqrt(np.mean([r["workspace_sigma"] ** 2 for r in rs]))),
+                       "untrusted": int(sum(not r["trusted"] for r in rs)),
                        "error_nominal": float(workspace_error(nominal, true, q_valid).mean()),
                        "rank": int(np.median([r["rank"] for r in rs])),
                        "condition_number": float(np.median([r["condition_number"] for r in rs]))})
@@ -174,7 +180,9 @@ def main(argv=None):
              "coverage (mean)": f"{lv['coverage_mean']:.2f}",
              "worst session, worst joint": f"{lv['session_coverage_min']:.2f}", "mean error mm": f"{lv['error_mean'] * 1e3:.4f}",
              "max error mm": f"{lv['error_max'] * 1e3:.3f}",
-             "mean error with prior mm": f"{lv['error_mean_prior'] * 1e3:.4f}", "rank": lv["rank"],
+             "mean error with prior mm": f"{lv['error_mean_prior'] * 1e3:.4f}",
+             "RMS error / reported 1σ mm": f"{lv['error_rms'] * 1e3:.3f} / {lv['workspace_sigma'] * 1e3:.3f}",
+             "untrusted": f"{lv['untrusted']}/{replicates}", "rank": lv["rank"],
              "cond": f"{lv['condition_number']:.3g}", "≤ 0.1 mm": "yes" if lv["error_mean"] <= TARGET else "no"}
             for lv in levels]
     print("\nWorkspace error vs null-space coverage (Pall: 3 sockets × 5 sessions, known distances; mean over "
