@@ -2,6 +2,8 @@
 file and the key (DESIGN.md §2). :func:`load_yaml` is the one way YAML enters the program."""
 from __future__ import annotations
 
+import difflib
+import typing
 from pathlib import Path
 from typing import Literal, TypeVar
 
@@ -32,16 +34,44 @@ def read_yaml(path: str | Path) -> object:
         raise InputError(f"invalid YAML: {getattr(exc, 'problem', exc)}", file=path, row=row) from None
 
 
-def validation_error(path: str | Path, exc: ValidationError) -> InputError:
-    """One readable message per pydantic error, each naming the key path."""
+def _model_at(root: type[BaseModel], loc: tuple) -> type[BaseModel] | None:
+    """The pydantic model class that owns the last key of an error location under ``root``."""
+    model: type[BaseModel] | None = root
+    for part in loc[:-1]:
+        if model is None:
+            break
+        if isinstance(part, int) or part not in model.model_fields:
+            continue                       # a list index or a dict key (datasets.<name>)
+        info = model.model_fields.get(part)
+        model = None
+        stack = [info.annotation] if info else []
+        while stack:
+            ann = stack.pop()
+            if isinstance(ann, type) and issubclass(ann, BaseModel):
+                model = ann
+                break
+            stack.extend(typing.get_args(ann))
+    return model
+
+
+def validation_error(path: str | Path, exc: ValidationError, model: type[BaseModel] | None = None) -> InputError:
+    """Every pydantic error in one :class:`InputError` naming the file and the first key path
+    (the others appended). An unknown key gets the closest allowed key of its section ("did you
+    mean"), or the list of allowed keys, when ``model`` (the file's root model) is given."""
     parts = []
     for err in exc.errors():
-        key = ".".join(str(p) for p in err["loc"]) or "<top level>"
-        msg = err["msg"]
+        key = ".".join(str(p) for p in err["loc"])
+        msg = err["msg"][0].lower() + err["msg"][1:]
         if err["type"] == "extra_forbidden":
-            msg = "unknown key (typo?)"
-        parts.append(f"key '{key}': {msg}")
-    return InputError("; ".join(parts), file=path)
+            msg = f"unknown key (typo?): {msg}"
+            owner = _model_at(model, err["loc"]) if model is not None else None
+            if owner is not None:
+                close = difflib.get_close_matches(str(err["loc"][-1]), list(owner.model_fields), 1)
+                msg += f"; did you mean '{close[0]}'?" if close else f"; allowed keys: {', '.join(owner.model_fields)}"
+        parts.append((key, msg))
+    (key, msg), rest = parts[0], parts[1:]
+    msg += "".join(f"; also key '{k or '<top level>'}': {m}" for k, m in rest)
+    return InputError(msg, file=path, key=key or "<top level>")
 
 
 def parse(model: type[M], data: object, path: str | Path) -> M:
@@ -51,7 +81,7 @@ def parse(model: type[M], data: object, path: str | Path) -> M:
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise validation_error(path, exc) from None
+        raise validation_error(path, exc, model) from None
 
 
 def load_yaml(model: type[M], path: str | Path) -> M:

@@ -32,10 +32,10 @@ from pathlib import Path
 import click
 import numpy as np
 import pandas as pd
-from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 from scipy.optimize import least_squares
 
-from pipeline.config import Strict, read_yaml
+from pipeline.config import Strict, parse, read_yaml
 from pipeline.errors import InputError
 from pipeline.geometry import invert_transform, make_transform, unit, lstsq
 from pipeline.io.files import atomic_path, atomic_write_text
@@ -597,41 +597,6 @@ class DualbaseConfig(Strict):
         return groups
 
 
-def _model_at(loc: tuple) -> type[BaseModel] | None:
-    """The pydantic model class that owns the last key of an error location."""
-    model: type[BaseModel] | None = DualbaseConfig
-    for part in loc[:-1]:
-        if isinstance(part, int) or model is None:
-            continue
-        info = model.model_fields.get(part)
-        model = None
-        stack = [info.annotation] if info else []
-        while stack:
-            ann = stack.pop()
-            if isinstance(ann, type) and issubclass(ann, BaseModel):
-                model = ann
-                break
-            stack.extend(typing.get_args(ann))
-    return model
-
-
-def _validation_error(exc: ValidationError, path: Path) -> InputError:
-    """First pydantic error as an InputError naming the key path (others appended)."""
-    parts = []
-    for err in exc.errors():
-        key = ".".join(str(p) for p in err["loc"])
-        msg = err["msg"][0].lower() + err["msg"][1:]
-        model = _model_at(err["loc"]) if err["type"] == "extra_forbidden" else None
-        if model is not None:
-            close = difflib.get_close_matches(str(err["loc"][-1]), list(model.model_fields), 1)
-            msg += f"; did you mean '{close[0]}'?" if close else \
-                f"; allowed keys: {', '.join(model.model_fields)}"
-        parts.append((key, msg))
-    (key, msg), rest = parts[0], parts[1:]
-    msg += "".join(f"; also key '{k}': {m}" for k, m in rest)
-    return InputError(msg, file=path, key=key or None)
-
-
 def load_config(path: str | Path) -> DualbaseConfig:
     """Read and validate ``dualbase.yaml`` (:func:`pipeline.config.read_yaml`, i.e.
     yaml.safe_load, and strict pydantic models)."""
@@ -643,10 +608,7 @@ def load_config(path: str | Path) -> DualbaseConfig:
     if not isinstance(data, dict):
         raise InputError("the config must be a mapping of keys", file=path,
                          expected="keys robots, geometry (and optionally table, groups, fit)")
-    try:
-        return DualbaseConfig.model_validate(data)
-    except ValidationError as exc:
-        raise _validation_error(exc, path) from None
+    return parse(DualbaseConfig, data, path)
 
 
 # --------------------------------------------------------------------------- tables

@@ -180,3 +180,17 @@ def test_evaluate_and_check_commands(project):
                           "--reports", str(project / "reports/check")], capture_output=True, text=True)
     assert chk.returncode in (0, 1), chk.stderr
     assert "Joint-range coverage" in chk.stdout and (project / "reports/check/sph_P1_r1_coverage.png").exists()
+
+
+def test_config_typo_suggests_the_key(tmp_path):
+    """Unknown keys anywhere in pipeline.yaml (inside a dataset too) name the key path and the
+    closest allowed key — the same messages as every other YAML file."""
+    from pipeline.config import PipelineFile, load_yaml
+    from pipeline.errors import InputError
+    path = tmp_path / "p.yaml"
+    path.write_text("datasets:\n  P1: {method: closed_chain, sessions: [a], distnces: []}\nvalidaton: [x]\n")
+    with pytest.raises(InputError) as info:
+        load_yaml(PipelineFile, path)
+    msg = str(info.value)
+    assert str(path) in msg and "key 'datasets.P1.distnces'" in msg and "did you mean 'distances'?" in msg
+    assert "key 'validaton'" in msg and "did you mean 'validation'?" in msg
