@@ -377,7 +377,9 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
         n_samples=len(meas.q), nfev=nfev, seconds=time.perf_counter() - t0,
         success=bool(sol.status > 0), message=str(sol.message), std_inflation=inflation,
         prior=dict(prior or {}))
-    _workspace_check(out, cov[: ident.rank, : ident.rank], rigid_free=meas.kind == "closed_chain")
+    # rigid motions aside whenever the base is not given (closed chain, or identified with the
+    # model): the nominal is then scored after registration, so its rigid part is no error
+    _workspace_check(out, cov[: ident.rank, : ident.rank], rigid_free=meas.kind == "closed_chain" or identify_base)
     out.warnings.extend(check_plausible(start, model, ident, out))
     if n_rows < MIN_REDUNDANCY * len(free_idx):
         out.warnings.append(f"untrusted: too few measurements ({n_rows} residuals for {len(free_idx)} unknowns, "
