@@ -106,14 +106,20 @@ def _run_method(method: str, start: RobotModel, meas: Measurements, spec, identi
     raise InputError(f"method '{method}' is not an optimisation method")
 
 
-def parameters_frame(dataset: str, label: str, res) -> pd.DataFrame:
-    names = res.start.parameter_names()
-    x0, x1 = res.start.parameter_vector(), res.model.parameter_vector()
+PARAMETER_UNITS = {"nominal": "m | rad", "identified": "m | rad", "delta": "m | rad", "std": "m | rad"}
+
+
+def parameters_frame(dataset: str, label: str, start: RobotModel, model: RobotModel, std: dict | None = None,
+                     free: list[str] | None = None, fixed: dict[str, str] | None = None) -> pd.DataFrame:
+    """One row per model parameter: nominal, identified, Δ, 1σ, identified/fixed and why
+    (``free`` None: every parameter was identified)."""
+    names = start.parameter_names()
+    x0, x1 = start.parameter_vector(), model.parameter_vector()
+    std, fixed = std or {}, fixed or {}
     return pd.DataFrame({"dataset": dataset, "model": label, "parameter": names, "nominal": x0,
-                         "identified": x1, "delta": x1 - x0,
-                         "std": [res.std.get(nm) for nm in names],
-                         "status": ["identified" if nm in res.free else "fixed" for nm in names],
-                         "reason": [res.identifiability.fixed.get(nm, "") for nm in names]})
+                         "identified": x1, "delta": x1 - x0, "std": [std.get(nm) for nm in names],
+                         "status": ["identified" if free is None or nm in free else "fixed" for nm in names],
+                         "reason": [fixed.get(nm, "") for nm in names]})
 
 
 def identify_dataset(ctx, task, *upstream):
@@ -164,7 +170,7 @@ def identify_dataset(ctx, task, *upstream):
                   "tool_nominal": start.tool_points.tolist(),
                   **({"prior": spec.prior.model_dump()} if spec.prior else {})}
         y, u = export_model(res.model, out_dir, std=std, source=source)
-        tables.append(parameters_frame(name, label, res))
+        tables.append(parameters_frame(name, label, res.start, res.model, res.std, res.free, res.identifiability.fixed))
         models.append({"label": label, "model_yaml": str(y), "model_urdf": str(u), "frame": frame,
                        "samples": int(len(idx)), "samples_available": int(n_all), "rms": res.rms,
                        "rms_start": res.rms_start, "trusted": res.trusted, "warnings": res.warnings,
@@ -177,8 +183,7 @@ def identify_dataset(ctx, task, *upstream):
                        "prior": spec.prior.model_dump() if spec.prior else None,
                        "workspace_sigma": res.workspace_sigma, "workspace_correction": res.workspace_correction})
     write_parquet(pd.concat(tables, ignore_index=True), cat.results_file(f"{name}_parameters"),
-                  units={"nominal": "m | rad", "identified": "m | rad", "delta": "m | rad", "std": "m | rad"},
-                  dataset=name, method=method)
+                  units=PARAMETER_UNITS, dataset=name, method=method)
     return {"dataset": name, "method": method, "models": models, "start_yaml": None}
 
 

@@ -58,12 +58,8 @@ def identify_geometric_dataset(ctx, task, *upstream):
     write_parquet(rows, cat.results_file(f"{name}_axes"),
                   units={"residual_rms": "m", "tangential_rms": "m", "arc": "rad", "joint_range": "rad",
                          "direction_std": "rad", "position_std": "m", "held_motion": "rad"}, dataset=name)
-    x0, x1 = start.parameter_vector(), model.parameter_vector()
-    names = start.parameter_names()
-    params = pd.DataFrame({"dataset": name, "model": "pooled", "parameter": names, "nominal": x0,
-                           "identified": x1, "delta": x1 - x0, "std": [None] * len(names),
-                           "status": "identified", "reason": ""})
-    write_parquet(params, cat.results_file(f"{name}_parameters"), dataset=name, method="geometric")
+    write_parquet(D.parameters_frame(name, "pooled", start, model), cat.results_file(f"{name}_parameters"),
+                  units=D.PARAMETER_UNITS, dataset=name, method="geometric")
     trusted = diag.ok
     warn = [("untrusted: " if not trusted and i == 0 else "") + f"{k}: {v}" for i, (k, v) in enumerate(diag.flags.items())]
     source = {"dataset": name, "method": "geometric", "session": session, "trusted": trusted,
