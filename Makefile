@@ -28,7 +28,7 @@ all: setup
 	$(PY) -m pipeline all
 
 test: setup
-	$(PY) -m pytest -n 2 tests
+	$(PY) -m pytest -n 2 --dist loadfile tests
 
 raw: setup
 	$(PY) -m pipeline simulate --config configs/simulation.yaml --raw raw/

@@ -118,6 +118,7 @@ def test_prior_on_a_method_without_it_is_a_config_error(tmp_path):
 
 
 def test_second_run_is_all_cached(project, capsys):
+    assert run(project, scheduler="sync") == 0       # up to date, whichever test ran before
     capsys.readouterr()
     assert run(project, scheduler="threads") == 0
     out = capsys.readouterr().out
@@ -126,6 +127,7 @@ def test_second_run_is_all_cached(project, capsys):
 
 def test_changed_session_reruns_only_downstream(project, capsys):
     f = project / "raw/sph_P2_r1/joints.csv"
+    assert run(project) == 0                         # up to date, whichever test ran before
     f.write_text(f.read_text() + "")  # same bytes: still cached
     capsys.readouterr()
     run(project)
