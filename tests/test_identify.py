@@ -293,3 +293,19 @@ def test_prior_rejects_bad_input():
         identify(NOMINAL, meas, prior={"a99": 1e-3})
     with pytest.raises(ValueError, match="positive"):
         identify(NOMINAL, meas, prior={"a1": 0.0})
+
+
+def test_prior_posterior_sigma_with_correlated_residuals():
+    """Time-correlated residuals inflate the data's covariance, never the prior's: every
+    posterior σ stays below its prior σ even when the inflation is large."""
+    from pipeline.identify.least_squares import prior_sigmas
+    truth = perturbed(NOMINAL, seed=41)
+    rng = np.random.default_rng(5)
+    n = 400
+    q = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8]) + np.cumsum(rng.normal(0, 0.01, (n, 7)), axis=0)
+    noise = np.cumsum(rng.normal(0, 5e-5, (n, 1, 3)), axis=0)       # a slow random walk: ρ ≈ 1
+    pts = tool_points(truth, q)[:, None] + noise
+    prior = prior_sigmas(NOMINAL, 5e-4, np.radians(0.05), tool=5e-4)
+    res = identify(NOMINAL, Measurements(q, points=pts), point_sigma=3e-4, prior=prior)
+    assert res.std_inflation > 10
+    assert all(res.std[nm] < prior[nm] for nm in res.free if nm in prior)

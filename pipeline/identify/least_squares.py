@@ -292,6 +292,12 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     """
     t0 = time.perf_counter()
     names = start.parameter_names()
+    if prior:
+        unknown = sorted(set(prior) - set(names))
+        bad = {nm: v for nm, v in prior.items() if not (np.isfinite(v) and v > 0)}
+        if unknown or bad:
+            raise ValueError(f"prior: unknown parameters {unknown}" if unknown else
+                             f"prior: every 1σ must be a positive number, got {bad}")
     prob, full0, ident = prepare(start, meas, fix=fix, identify_base=identify_base, rtol=rtol,
                                  point_sigma=point_sigma, distance_sigma=distance_sigma,
                                  socket_init=socket_init)
@@ -336,11 +342,6 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
                 sol, full, free_idx, ident = sol2, full2, idx2, again
     dof = max(n_rows - len(free_idx), 1)
     if prior:
-        unknown = sorted(set(prior) - set(names))
-        bad = {nm: v for nm, v in prior.items() if not (np.isfinite(v) and v > 0)}
-        if unknown or bad:
-            raise ValueError(f"prior: unknown parameters {unknown}" if unknown else
-                             f"prior: every 1σ must be a positive number, got {bad}")
         r1, _ = prob.evaluate(full)
         s_fit = float(np.sqrt(r1 @ r1 / dof))
         sigma = np.full(prob.P, np.inf)
@@ -354,8 +355,10 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     # covariance below is then the posterior one
     s2 = s_fit ** 2 if prior else float(r @ r) / dof
     inflation = _correlation_inflation(prob.point_residual_vectors(full))
+    # the correlation inflation weakens the data, not the prior: f s² (J_dᵀJ_d + f J_pᵀJ_p)⁻¹
+    Jd, Jp = Jfree[: len(Jfree) - prob.n_prior], Jfree[len(Jfree) - prob.n_prior:]
     try:
-        cov = inflation * s2 * np.linalg.inv(Jfree.T @ Jfree)
+        cov = inflation * s2 * np.linalg.inv(Jd.T @ Jd + inflation * (Jp.T @ Jp))
     except np.linalg.LinAlgError:
         cov = np.full((len(free_idx), len(free_idx)), np.nan)
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
