@@ -138,9 +138,8 @@ class _Problem:
 
     def set_prior(self, sigma: np.ndarray, s: float) -> None:
         """Gaussian prior rows ``(x − x_start) · s/σ_prior`` for every parameter with a finite
-        ``sigma`` (MAP, METHOD.md §5 "a prior"); ``s``: the residual standard deviation of the
-        unregularised fit in weighted units, so that data and prior are weighed by their own
-        variances (the data rows are ``r/point_sigma``, whose variance is s²)."""
+        ``sigma`` (MAP, METHOD.md §5 "a prior"); ``s``: the data rows' standard deviation (they
+        are ``r/point_sigma``), so that data and prior are weighed by their own variances."""
         sigma = np.asarray(sigma, float)
         self.prior_idx = np.flatnonzero(np.isfinite(sigma))
         self.prior_w = s / sigma[self.prior_idx]
@@ -283,7 +282,7 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     identifiability at the solution and solve again when more parameters are identifiable there.
     ``prior``: parameter name → 1σ (m | rad) of a Gaussian prior around its start value (the
     manufacturing tolerance; :func:`prior_sigmas`); the fit is then the maximum a posteriori
-    estimate, the data weighed by the residual variance of the unregularised fit, and the
+    estimate, the data weighed by the residual variance of the unregularised fit (correlation-inflated), and the
     reported σ are the posterior ones. The identifiability (what is fixed) is still the data's.
 
     Standard deviations: ``s² (JᵀJ)⁻¹`` inflated by ``(1 + ρ)/(1 − ρ)`` where ρ is the lag-1
@@ -342,11 +341,14 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
                 sol, full, free_idx, ident = sol2, full2, idx2, again
     dof = max(n_rows - len(free_idx), 1)
     if prior:
+        # the data's variance from the unregularised fit, inflated for correlated residuals
+        # (they carry less information), weighs the data against the prior
         r1, _ = prob.evaluate(full)
         s_fit = float(np.sqrt(r1 @ r1 / dof))
+        inflation = _correlation_inflation(prob.point_residual_vectors(full))
         sigma = np.full(prob.P, np.inf)
         sigma[[names.index(nm) for nm in prior]] = list(prior.values())
-        prob.set_prior(sigma, max(s_fit, 1e-12))
+        prob.set_prior(sigma, max(s_fit * np.sqrt(inflation), 1e-12))
         sol, full, free_idx = solve(ident.kept, full)      # from the unregularised solution
         nfev += int(sol.nfev)
     r, J = prob.evaluate(full)
@@ -354,11 +356,12 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     # the noise variance is the data's (prior rows excluded): with the prior rows in J the
     # covariance below is then the posterior one
     s2 = s_fit ** 2 if prior else float(r @ r) / dof
-    inflation = _correlation_inflation(prob.point_residual_vectors(full))
-    # the correlation inflation weakens the data, not the prior: f s² (J_dᵀJ_d + f J_pᵀJ_p)⁻¹
-    Jd, Jp = Jfree[: len(Jfree) - prob.n_prior], Jfree[len(Jfree) - prob.n_prior:]
+    if not prior:
+        inflation = _correlation_inflation(prob.point_residual_vectors(full))
+    # f s² (JᵀJ)⁻¹: with a prior its rows carry √f s/σ, so this is the posterior covariance
+    # (J_dᵀJ_d/(f s²) + 1/σ²)⁻¹ — the inflation weakens the data, never the prior
     try:
-        cov = inflation * s2 * np.linalg.inv(Jd.T @ Jd + inflation * (Jp.T @ Jp))
+        cov = inflation * s2 * np.linalg.inv(Jfree.T @ Jfree)
     except np.linalg.LinAlgError:
         cov = np.full((len(free_idx), len(free_idx)), np.nan)
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
