@@ -100,8 +100,13 @@ def test_summary_tables_are_the_results(run):
     # the models table: the identification's numbers, as exported with each model
     models = next(t for t in tables if t["heading"] == "Models")
     assert [r[0] for r in models["rows"]] == [d for d in cfg["datasets"] if d != "Broken"]
-    for ds, method, _, samples, rank, cond, trusted, link in models["rows"]:
+    for ds, method, _, samples, rank, cond, sig, expected, trusted, link in models["rows"]:
         src = yaml.safe_load((root / "reports" / ds / "model.yaml").read_text())["source"]
+        if "workspace_sigma_mm" in src:                 # the model's own workspace 1σ, as exported
+            assert close(sig, src["workspace_sigma_mm"], 3)
+            assert expected.startswith("×")
+        else:
+            assert sig == "—" and expected == "—"
         assert method == cfg["datasets"][ds]["method"] and link == f"[report]({ds}/report.md)"
         if "samples" in src:
             assert samples == f"{src['samples']} / {src['samples_available']}"
