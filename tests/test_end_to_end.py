@@ -115,3 +115,31 @@ def test_dualbase_runs_as_a_dag_stage(tmp_path):
                         reports=tmp_path / "reports", verbose=False)
     assert code == 0
     assert (tmp_path / "reports/cell/report.md").exists() and (tmp_path / "processed/cell/points.parquet").exists()
+
+
+def test_exact_recordings_reproduce_the_truth(tmp_path):
+    """The simulator's ``exact`` preset (every noise source off) through every stage — Motive
+    CSV and joint-log readers, clock sync, cleaning, base frames, segmentation — and the
+    identification: the geometric model matches the true robot to a few µm (what is left is
+    the interpolation of 240 Hz mocap onto the joint clock), the closed chain with known
+    distances to 1e-8 m."""
+    import yaml
+    raw = tmp_path / "raw"
+    for extra in ([], ["--pipeline-config", str(tmp_path / "full.yaml")]):
+        out = subprocess.run([sys.executable, "-m", "pipeline", "simulate", "--small", "--preset", "exact",
+                              "--raw", str(raw), *extra], capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+    cfg = yaml.safe_load((tmp_path / "full.yaml").read_text())
+    cfg["datasets"] = {k: cfg["datasets"][k] for k in ("GEO", "Pall")}
+    cfg["validation"] = ["grid"]
+    (tmp_path / "pipeline.yaml").write_text(yaml.safe_dump(cfg))
+    code = run_pipeline(config=tmp_path / "pipeline.yaml", raw=raw, processed=tmp_path / "processed",
+                        reports=tmp_path / "reports", scheduler="threads", verbose=False)
+    assert code == 0
+    truth = load_model(raw / "_truth/model.yaml")      # tool points: Tool origin, ball, markers
+    for ds, k, tol in (("GEO", 0, 5e-6), ("Pall", 1, 1e-8)):
+        model = load_model(tmp_path / f"reports/{ds}/model.yaml")
+        e = truth_error(model, truth, truth.tool_points[k])
+        assert e.max() < tol, (ds, e.max())
+    stats = pd.read_parquet(tmp_path / "processed/results/summary.parquet").set_index("dataset")
+    assert stats.loc["GEO", "max"] < 5e-6 and stats.loc["nominal", "mean"] > 1e-5   # measured grid points
