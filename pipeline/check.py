@@ -144,6 +144,10 @@ def check_dataset(catalog, cfg, name: str, out_dir: Path) -> tuple[list[str], li
     lines = [f"# Dataset check: {name}", "", f"- method {spec.method}, {len(spec.sessions)} sessions, {len(q)} samples"]
     lines += coverage_section(model, q, thr, why, warns, out_dir / f"{name}_coverage.png",
                               f"{name}: pooled joint coverage")
+    if warns and spec.method in ("closed_chain", "mocap") and spec.prior is None:
+        warns.append("with this coverage the fit may follow the noise: record more motion, or give the dataset "
+                     "a prior around nominal (`prior: {length: <m>, angle: <rad>}`, the robot's tolerances; "
+                     "README, Prior)")
     lines += ["## Warnings", ""] + ([f"- {w}" for w in warns] or ["- none"])
     return lines, warns
 

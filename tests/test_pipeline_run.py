@@ -196,3 +196,25 @@ def test_config_typo_suggests_the_key(tmp_path):
     msg = str(info.value)
     assert str(path) in msg and "key 'datasets.P1.distnces'" in msg and "did you mean 'distances'?" in msg
     assert "key 'validaton'" in msg and "did you mean 'validation'?" in msg
+
+
+def test_check_dataset_with_poor_coverage_suggests_a_prior(tmp_path):
+    """`pipeline check <dataset>`: pooled coverage below the threshold is a warning (exit 1),
+    with the advice to record more motion or give a prior — unless the dataset has one."""
+    raw = tmp_path / "raw"
+    rng = np.random.default_rng(0)
+    q = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8]) + rng.normal(0, 0.05, (300, 7))
+    write_session(raw, "narrow", q, "P1", 1)
+    cfg = {"robot": "panda", "datasets": {
+        "bare": {"method": "closed_chain", "sessions": ["narrow"]},
+        "with_prior": {"method": "closed_chain", "sessions": ["narrow"], "prior": {"length": 5e-4, "angle": 8.7e-4}}}}
+    (tmp_path / "pipeline.yaml").write_text(yaml.safe_dump(cfg))
+    outs = {}
+    for ds in cfg["datasets"]:
+        out = subprocess.run([sys.executable, "-m", "pipeline", "check", ds, "--raw", str(raw), "--config",
+                              str(tmp_path / "pipeline.yaml"), "--reports", str(tmp_path / "check")],
+                             capture_output=True, text=True)
+        assert out.returncode == 1, out.stderr
+        assert "poor joint coverage" in out.stdout
+        outs[ds] = out.stdout
+    assert "give the dataset a prior" in outs["bare"] and "give the dataset a prior" not in outs["with_prior"]
