@@ -168,6 +168,20 @@ def test_tiago_identified_model_beats_registration_only_on_held_out_files(real):
         assert full < 0.7 * nom and full < off < nom, (s, nom, off, full)
 
 
+def test_tiago_full_model_with_a_prior_is_trusted_and_in_between(real):
+    """41 parameters from 37 postures: the unconstrained fit steps d6 by +15 mm (flagged
+    untrusted, though it predicts the held-out files best); with a 1 mm / 0.1° prior the steps
+    stay plausible, the model is trusted, and its mean error lies between the offsets and the
+    full model (its RMS does not: docs/real_data.md)."""
+    df = summary(real, "tiago")
+    src = yaml.safe_load((real["root"] / "reports/tiago/tiago_full_prior/model.yaml").read_text())["source"]
+    assert src["trusted"] and src["prior"]["length"] == 1e-3
+    assert not yaml.safe_load((real["root"] / "reports/tiago/tiago_full/model.yaml").read_text())["source"]["trusted"]
+    for s in HELD_OUT:
+        full, prior, off = (cell(df, d, s) for d in ("tiago_full", "tiago_full_prior", "tiago_offsets"))
+        assert full < prior < off, (s, full, prior, off)
+
+
 def test_tiago_without_reregistration(real):
     """The four files share the Qualisys base_frame body: with the world→base transform
     identified on training (no re-fit on the held-out file) the identified models still win,
