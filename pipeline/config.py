@@ -42,9 +42,8 @@ def _model_at(root: type[BaseModel], loc: tuple) -> type[BaseModel] | None:
             break
         if isinstance(part, int) or part not in model.model_fields:
             continue                       # a list index or a dict key (datasets.<name>)
-        info = model.model_fields.get(part)
+        stack = [model.model_fields[part].annotation]
         model = None
-        stack = [info.annotation] if info else []
         while stack:
             ann = stack.pop()
             if isinstance(ann, type) and issubclass(ann, BaseModel):

@@ -24,6 +24,7 @@ from scipy.optimize import least_squares
 
 from pipeline.identify import uncertainty as U
 from pipeline.identify.identifiability import RTOL, Identifiability, analyse
+from pipeline.identify.validation import socket_centres
 from pipeline.kinematics import identification_jacobian, tool_points
 from pipeline.kinematics.model import RobotModel
 
@@ -97,9 +98,7 @@ def nominal_socket_centres(model: RobotModel, meas: Measurements) -> np.ndarray:
     """Mean of the model's ball positions per socket — the thesis's fixed socket point and a
     sound initial guess for the jointly estimated centres."""
     p = tool_points(model, meas.q)
-    p = p if p.ndim == 2 else p[:, 0]
-    S = int(meas.socket.max()) + 1
-    return np.array([p[meas.socket == s].mean(axis=0) for s in range(S)])
+    return socket_centres(p if p.ndim == 2 else p[:, 0], meas.socket)
 
 
 def _is_length(name: str) -> bool:
@@ -339,25 +338,21 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
                                                   else REFINE_LENGTH_STD) for nm in added)
             if sol2.status > 0 and sol2.cost <= sol.cost and ok:
                 sol, full, free_idx, ident = sol2, full2, idx2, again
+    # the data's noise, from the least-squares solution: residual variance and the inflation for
+    # correlated residuals (they carry less information)
     dof = max(n_rows - len(free_idx), 1)
+    r, _ = prob.evaluate(full)
+    s2 = float(r @ r) / dof
+    inflation = _correlation_inflation(prob.point_residual_vectors(full))
     if prior:
-        # the data's variance from the unregularised fit, inflated for correlated residuals
-        # (they carry less information), weighs the data against the prior
-        r1, _ = prob.evaluate(full)
-        s_fit = float(np.sqrt(r1 @ r1 / dof))
-        inflation = _correlation_inflation(prob.point_residual_vectors(full))
+        # MAP from that solution, the data weighed by the noise above against the prior
         sigma = np.full(prob.P, np.inf)
         sigma[[names.index(nm) for nm in prior]] = list(prior.values())
-        prob.set_prior(sigma, max(s_fit * np.sqrt(inflation), 1e-12))
-        sol, full, free_idx = solve(ident.kept, full)      # from the unregularised solution
+        prob.set_prior(sigma, max(np.sqrt(s2 * inflation), 1e-12))
+        sol, full, free_idx = solve(ident.kept, full)
         nfev += int(sol.nfev)
-    r, J = prob.evaluate(full)
+    _, J = prob.evaluate(full)
     Jfree = J[:, free_idx]
-    # the noise variance is the data's (prior rows excluded): with the prior rows in J the
-    # covariance below is then the posterior one
-    s2 = s_fit ** 2 if prior else float(r @ r) / dof
-    if not prior:
-        inflation = _correlation_inflation(prob.point_residual_vectors(full))
     # f s² (JᵀJ)⁻¹: with a prior its rows carry √f s/σ, so this is the posterior covariance
     # (J_dᵀJ_d/(f s²) + 1/σ²)⁻¹ — the inflation weakens the data, never the prior
     try:

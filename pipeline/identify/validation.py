@@ -51,12 +51,8 @@ def closed_chain_errors(model: RobotModel, q: np.ndarray, socket: np.ndarray) ->
     """``(N,)`` distance of each predicted ball position from its socket's centre, the centre
     being the mean of that socket's predictions (its least-squares estimate for this model)."""
     p = predicted_points(model, q)[:, 0]
-    socket = np.asarray(socket)
-    err = np.empty(len(q))
-    for s in np.unique(socket):
-        sel = socket == s
-        err[sel] = np.linalg.norm(p[sel] - p[sel].mean(axis=0), axis=1)
-    return err
+    _, index = np.unique(np.asarray(socket), return_inverse=True)     # any socket labels
+    return np.linalg.norm(p - socket_centres(p, index)[index], axis=1)
 
 
 def socket_centres(points: np.ndarray, socket: np.ndarray) -> np.ndarray:

@@ -179,7 +179,7 @@ def models_table(ctx, models: dict[str, list[dict]]) -> list[str]:
         n = _n_parameters(ctx.catalog, ds, p["label"], p)
         reps = sum(m["label"] != p["label"] for m in ms)
         rank = "—" if p.get("rank") is None else f"{p['rank']}" + (f" / {n}" if n else "")
-        sig, k = _workspace(p)
+        sig, _, k = _workspace(p)
         rows.append([ds, _method(ctx, ds, p), "pooled" + (f" + {reps} repetitions" if reps else ""),
                      f"{p.get('samples')} / {p.get('samples_available')}", rank, _g(p.get("condition_number")),
                      _fmt(sig * MM), "—" if not np.isfinite(k) else f"×{k:.1f}",
@@ -188,12 +188,12 @@ def models_table(ctx, models: dict[str, list[dict]]) -> list[str]:
                      "condition number", "workspace 1σ [mm]", "expected ×", "trusted", "report"], rows)
 
 
-def _workspace(m: dict) -> tuple[float, float]:
-    """A model record's workspace 1σ (m) and the expected improvement over the nominal it
-    implies (NaN when not computed, e.g. geometric models)."""
+def _workspace(m: dict) -> tuple[float, float, float]:
+    """A model record's workspace 1σ and correction (m) and the expected improvement over the
+    nominal they imply (NaN when not computed, e.g. geometric models)."""
     sig, corr = (np.nan if m.get(k) is None else float(m[k]) for k in ("workspace_sigma", "workspace_correction"))
     k = expected_improvement(sig, corr) if np.isfinite(sig) and np.isfinite(corr) else np.nan
-    return sig, k
+    return sig, corr, k
 
 
 def _failed_name(rec: dict) -> str:
@@ -265,8 +265,7 @@ def identifiability_table(models: list[dict], catalog, ds: str) -> list[str]:
     for m in models:
         n = _n_parameters(catalog, ds, m["label"], m)
         rank = "—" if m.get("rank") is None else f"{m['rank']}" + (f" / {n}" if n else "")
-        sig, k = _workspace(m)
-        corr = np.nan if m.get("workspace_correction") is None else float(m["workspace_correction"])
+        sig, corr, k = _workspace(m)
         rows.append([m["label"], f"{m.get('samples')} / {m.get('samples_available')}",
                      f"{_fmt(m.get('rms_start', np.nan) * MM)} → {_fmt(m.get('rms', np.nan) * MM)}", rank,
                      _g(m.get("condition_number")), len(m.get("fixed") or {}),
