@@ -31,7 +31,8 @@ from pipeline.identify.pso import identify_pso
 from pipeline.identify.sampling import spread_samples
 from pipeline.identify.uncertainty import prediction_sigma
 from pipeline.identify.validation import joint_coverage, repetition_stats
-from pipeline.kinematics import identification_jacobian, load_model, tool_points
+from pipeline.kinematics import identification_jacobian, tool_points
+from pipeline.io.models import load_model
 from pipeline.simulate import motions
 from pipeline.simulate.config import Random, Sphere, TrueRobot, load_simulation_config
 from pipeline.simulate.sessions import rng_for

@@ -26,7 +26,7 @@ from pipeline.identify.least_squares import Measurements, identify, prior_sigmas
 from pipeline.identify.sampling import spread_samples
 from pipeline.identify.uncertainty import expected_improvement
 from pipeline.identify.validation import joint_coverage
-from pipeline.kinematics import load_model
+from pipeline.io.models import load_model
 from pipeline.simulate import motions
 from pipeline.simulate.sessions import rng_for
 

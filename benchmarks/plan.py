@@ -8,7 +8,8 @@ import time
 
 import numpy as np
 
-from pipeline.kinematics import fk, load_model
+from pipeline.kinematics import fk
+from pipeline.io.models import load_model
 from pipeline.kinematics.ik_aubo import ik, wrap_angle
 from pipeline.plan import METRIC_ROWS, format_value, run_plan
 

@@ -21,7 +21,8 @@ import numpy as np
 from pipeline.config import SessionFile, load_yaml
 from pipeline.io.joint_logs import read_joints
 from pipeline.io.motive import MotiveTake, read_mocap
-from pipeline.kinematics import RobotModel, load_model
+from pipeline.kinematics import RobotModel
+from pipeline.io.models import load_model
 from pipeline.simulate.config import load_simulation_config
 from pipeline.simulate.sessions import simulate_all
 from pipeline.simulate.truth import Truth, load_truth

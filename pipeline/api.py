@@ -19,7 +19,8 @@ from pipeline.identify.pso import identify_pso
 from pipeline.identify.sampling import spread_samples
 from pipeline.identify.validation import (closed_chain_errors, distance_errors, error_stats, mocap_errors,
                                           predicted_points, socket_centres)
-from pipeline.kinematics import RobotModel, fk, load_model, tool_points, write_model_yaml
+from pipeline.kinematics import RobotModel, fk, tool_points
+from pipeline.io.models import load_model, write_model_yaml
 
 __all__ = ["identify_mocap", "identify_closed_chain", "evaluate_mocap", "evaluate_closed_chain",
            "Identification", "RobotModel", "load_model", "fk", "tool_points", "write_model_yaml",

@@ -43,7 +43,8 @@ def format_pose(T: np.ndarray) -> str:
 @click.option("--deg", is_flag=True, help="Joint values in degrees (default radians).")
 def fk_command(robot, q_text, deg):
     """Print the tool pose (and tool points) of ROBOT at configuration Q."""
-    from pipeline.kinematics import fk, load_model, tool_points
+    from pipeline.kinematics import fk, tool_points
+    from pipeline.io.models import load_model
 
     model = load_model(robot)
     q = parse_q(q_text, model.n_joints, deg)
@@ -58,7 +59,8 @@ def fk_command(robot, q_text, deg):
 
 def export_robots(out: Path) -> list[str]:
     """Validate every robot config and write its nominal model.yaml + model.urdf under ``out``."""
-    from pipeline.kinematics import export_model, fk, load_model
+    from pipeline.kinematics import fk
+    from pipeline.io.models import export_model, load_model
 
     lines = []
     for path in catalog.robot_configs():
@@ -87,7 +89,8 @@ def robots_command(out):
               help="Convert to this DH convention first (exact).")
 def export_command(model_path, out, convention):
     """Export MODEL_PATH (robot name, robot YAML or model.yaml) as model.yaml + model.urdf."""
-    from pipeline.kinematics import convert, export_model, load_model
+    from pipeline.kinematics import convert
+    from pipeline.io.models import export_model, load_model
 
     model = load_model(model_path)
     if convention:

@@ -14,7 +14,7 @@ from pipeline.identify.least_squares import Measurements, fit_nominal_mean, iden
 from pipeline.identify.pso import identify_pso
 from pipeline.identify.sampling import spread_samples
 from pipeline.io.parquet import read_parquet, write_parquet
-from pipeline.kinematics import export_model, load_model
+from pipeline.io.models import export_model, load_model
 from pipeline.kinematics.model import RobotModel
 from pipeline.stages.session import load_session, read_joints_table, read_static_table, session_model
 

@@ -11,7 +11,7 @@ from pipeline import datasets as D
 from pipeline.dag import Task
 from pipeline.errors import InputError
 from pipeline.io.parquet import read_parquet, write_parquet
-from pipeline.kinematics import export_model
+from pipeline.io.models import export_model
 from pipeline.stages.session import load_session, session_model
 
 

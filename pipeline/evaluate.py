@@ -12,7 +12,7 @@ from pipeline import dag
 from pipeline.config import PipelineFile, load_yaml
 from pipeline.errors import InputError
 from pipeline.identify.validation import error_stats
-from pipeline.kinematics import load_model
+from pipeline.io.models import load_model
 
 
 def evaluate(model_path, on: str, config=None, raw=None, processed=None, verbose=False) -> list[dict]:

@@ -29,7 +29,8 @@ from pipeline.config import Strict, load_yaml
 from pipeline.errors import InputError
 from pipeline.geometry import make_transform
 from pipeline.io.files import atomic_path, atomic_write_text
-from pipeline.kinematics import frames, load_model
+from pipeline.kinematics import frames
+from pipeline.io.models import load_model
 from pipeline.kinematics.fk import fk
 from pipeline.kinematics.ik_aubo import check_structure, follow_path, ik, nearest_solution, singularity_measures
 from pipeline.kinematics.model import RobotModel

@@ -13,7 +13,7 @@ import yaml
 
 from pipeline.dag import Context, Task, run_graph, summarise
 from pipeline.catalog import Catalog
-from pipeline.kinematics import load_model
+from pipeline.io.models import load_model
 from pipeline.run import run_pipeline
 from synthetic import perturbed, socket_configurations
 

@@ -9,7 +9,8 @@ import pandas as pd
 import pytest
 
 from pipeline.geometry import fit_rigid_transform, transform_points
-from pipeline.kinematics import load_model, tool_points
+from pipeline.kinematics import tool_points
+from pipeline.io.models import load_model
 from pipeline.run import run_pipeline
 from conftest import simulate_small
 

@@ -19,7 +19,8 @@ from pipeline.identify.geometric import (AxisFitError, DegenerateAxesWarning, Fe
                                          LargeResidualWarning, ShortArcWarning, AngleMismatchWarning,
                                          axes_to_zero, base_correction, circle_sweeps, fit_joint_axis,
                                          identify_geometric, points_to_zero)
-from pipeline.kinematics import fk, joint_axes, load_model, tool_points
+from pipeline.kinematics import fk, joint_axes, tool_points
+from pipeline.io.models import load_model
 from synthetic import perturbed
 
 TOOL = np.array([[0.05, 0.03, 0.15], [-0.04, 0.05, 0.12]])  # frame 7; no axis passes through them

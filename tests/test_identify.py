@@ -8,7 +8,8 @@ from pipeline.identify.least_squares import Measurements, fit_nominal_mean, iden
 from pipeline.identify.pso import identify_pso
 from pipeline.identify.sampling import spread_samples
 from pipeline.identify.validation import closed_chain_errors, error_stats, joint_coverage, mocap_errors, repetition_stats
-from pipeline.kinematics import load_model, tool_points
+from pipeline.kinematics import tool_points
+from pipeline.io.models import load_model
 from scipy.spatial.transform import Rotation
 from synthetic import perturbed, socket_configurations
 

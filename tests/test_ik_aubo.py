@@ -8,7 +8,8 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from pipeline.geometry import make_transform
-from pipeline.kinematics import fk, load_model
+from pipeline.kinematics import fk
+from pipeline.io.models import load_model
 from pipeline.kinematics.ik_aubo import (check_structure, equivalent_near, follow_path, ik, nearest_solution,
                                          pose_errors, singularity_measures, wrap_angle)
 

@@ -7,8 +7,9 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from pipeline.kinematics import (convert, dh_from_axes, dh_transform, fk, frame_jacobian, frames,
-                                 identification_jacobian, joint_axes, load_model, model_from_axes,
+                                 identification_jacobian, joint_axes, model_from_axes,
                                  point_jacobian, to_modified, to_standard, tool_points)
+from pipeline.io.models import load_model
 from strategies import robot_models
 
 seeds = st.integers(0, 2**32 - 1)

@@ -4,8 +4,9 @@ import pytest
 import yaml
 
 from pipeline.errors import InputError
-from pipeline.kinematics import export_model, fk, load_model, model_to_dict, tool_points, write_model_yaml
-from pipeline.kinematics.model_io import dump_model_yaml
+from pipeline.kinematics import fk, tool_points
+from pipeline.io.models import export_model, load_model, model_to_dict, write_model_yaml
+from pipeline.io.models import dump_model_yaml
 
 
 @pytest.mark.parametrize("robot", ["panda", "panda_craig", "aubo_i5"])

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline.kinematics import load_model
+from pipeline.io.models import load_model
 from pipeline.run import run_pipeline
 from synthetic import perturbed, socket_configurations
 

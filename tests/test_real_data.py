@@ -87,7 +87,8 @@ def test_mukca_one_placement_makes_fk_consistent_on_the_others(real):
     # the pipeline's distance table against FK computed here from the raw joints and model.yaml
     from pipeline.config import SessionFile, load_yaml
     from pipeline.io.joint_logs import read_joints
-    from pipeline.kinematics import load_model, tool_points
+    from pipeline.kinematics import tool_points
+    from pipeline.io.models import load_model
     rows = {(r["model"], r["validation"]): r for r in real["out"]["extras"]["mukca_panda_3"]}
     checked = 0
     for (model, val), r in rows.items():
@@ -137,7 +138,8 @@ def test_mukca_identifiability(real):
 def test_mukca_calibration_is_robot_specific(real):
     """Negative control: the panda_3 model on another robot's data (panda_2) stays millimetres
     off (it removes only the error these Panda setups share), >10× worse than on panda_3 itself."""
-    from pipeline.kinematics import load_model, tool_points
+    from pipeline.kinematics import tool_points
+    from pipeline.io.models import load_model
 
     m = load_model(real["root"] / "reports/mukca_panda_3/panda_3__all/model.yaml")
     nominal = load_model(real["root"] / "configs/panda_mukca.yaml")

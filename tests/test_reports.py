@@ -202,7 +202,7 @@ def test_repetition_deltas_and_identifiability(run):
 
 def test_joint_coverage_table_is_joint_coverage(run):
     from pipeline.identify.validation import joint_coverage
-    from pipeline.kinematics import load_model
+    from pipeline.io.models import load_model
 
     root, _, cfg = run
     model = load_model("panda")

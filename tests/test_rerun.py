@@ -17,7 +17,8 @@ from pipeline import catalog as C
 from pipeline import dag, graph
 from pipeline.config import PipelineFile, load_yaml
 from pipeline.io.parquet import read_parquet, write_parquet
-from pipeline.kinematics import joint_axes, load_model, tool_points, write_model_yaml
+from pipeline.kinematics import joint_axes, tool_points
+from pipeline.io.models import load_model, write_model_yaml
 from pipeline.report import rerun_rec as R
 from pipeline.simulate.config import load_simulation_config
 from pipeline.simulate.sessions import simulate_all

@@ -8,7 +8,8 @@ from scipy.spatial.transform import Rotation
 
 from pipeline.geometry import invert_transform, make_transform, matrix_to_quat, transform_points
 from pipeline.identify.geometric import base_correction
-from pipeline.kinematics import joint_axes, load_model
+from pipeline.kinematics import joint_axes
+from pipeline.io.models import load_model
 from pipeline.stages.base import (BASE_MARKERS, apply_correction, auxiliary_base_in_body, auxiliary_frames,
                                   base_frames, body_poses, frame_errors, learn_layout, plate_frames,
                                   rigid_frames, smooth_frames, to_base)

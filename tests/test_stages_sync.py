@@ -6,7 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.interpolate import CubicSpline
 
-from pipeline.kinematics import load_model, tool_points
+from pipeline.kinematics import tool_points
+from pipeline.io.models import load_model
 from pipeline.simulate.clocks import RobotClock, robot_sample_times
 from pipeline.stages.sync import (ClockModel, SpeedSignal, SyncParams, _masked_ncc, estimate_clock,
                                   estimate_clock_from_speeds, resample_joints, tool_speed)

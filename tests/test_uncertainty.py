@@ -9,7 +9,8 @@ from scipy.spatial.transform import Rotation
 from pipeline.geometry import make_transform
 from pipeline.identify import uncertainty as U
 from pipeline.identify.least_squares import Measurements, identify
-from pipeline.kinematics import load_model, tool_points
+from pipeline.kinematics import tool_points
+from pipeline.io.models import load_model
 from strategies import robot_models
 from synthetic import perturbed
 

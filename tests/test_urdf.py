@@ -5,7 +5,9 @@ import yourdfpy
 from hypothesis import given, settings
 
 from pipeline.errors import InputError
-from pipeline.kinematics import fk, load_model, model_from_urdf, to_urdf
+from pipeline.kinematics import fk
+from pipeline.io.models import load_model
+from pipeline.io.urdf import model_from_urdf, to_urdf
 from strategies import robot_models
 
 FIXTURE = "tests/fixtures/small_arm.urdf"

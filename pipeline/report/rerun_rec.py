@@ -95,7 +95,7 @@ def _cached(kind: str, paths, make):
 
 
 def model_file(path):
-    from pipeline.kinematics import load_model
+    from pipeline.io.models import load_model
 
     return _cached("model", [path], lambda: load_model(path))
 

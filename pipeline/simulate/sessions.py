@@ -24,7 +24,8 @@ from pipeline.config import PipelineFile, SessionFile
 from pipeline.geometry import transform_points
 from pipeline.io.joint_log_writer import write_joint_csv, write_joint_rosbag
 from pipeline.io.motive_writer import TakeInfo, write_motive_csv
-from pipeline.kinematics import RobotModel, load_model, tool_points, write_model_yaml
+from pipeline.kinematics import RobotModel, tool_points
+from pipeline.io.models import load_model, write_model_yaml
 from pipeline.simulate import clocks, mocap, motions, truth
 from pipeline.simulate.config import SimulationConfig
 from pipeline.simulate.world import BASE_MARKERS, World, build_world, static_base_pose, sway_motion

@@ -28,7 +28,8 @@ import yaml
 from pipeline.config import read_yaml
 from pipeline.geometry import make_transform, matrix_to_quat, quat_to_matrix
 from pipeline.io.files import atomic_path, atomic_write_text
-from pipeline.kinematics import RobotModel, load_model
+from pipeline.kinematics import RobotModel
+from pipeline.io.models import load_model
 
 TRUTH_DIR = "_truth"
 

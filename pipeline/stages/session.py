@@ -12,7 +12,7 @@ import pandas as pd
 from pipeline.config import SessionFile, load_yaml
 from pipeline.errors import InputError
 from pipeline.io.parquet import file_hash, read_parquet, write_parquet
-from pipeline.kinematics import load_model
+from pipeline.io.models import load_model
 from pipeline.kinematics.model import RobotModel
 
 

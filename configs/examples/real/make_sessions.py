@@ -238,7 +238,7 @@ def tiago_registration(model, q: np.ndarray, pts: np.ndarray, iterations: int = 
 
 
 def write_tiago(ext: Path, raw: Path, configs: Path) -> Path:
-    from pipeline.kinematics.urdf import model_from_urdf
+    from pipeline.io.urdf import model_from_urdf
 
     ext = ext.resolve()
     urdf = ext / "figaroh_tiago_mocap" / "tiago_upstream.urdf"
@@ -323,7 +323,7 @@ def tiago_no_realign(raw: Path, reports: Path, config: Path) -> list[dict]:
     from pipeline.config import PipelineFile, SessionFile, load_yaml
     from pipeline.identify.validation import mocap_errors
     from pipeline.io.static_table import read_static
-    from pipeline.kinematics import load_model
+    from pipeline.io.models import load_model
 
     cfg = load_yaml(PipelineFile, config)
     models = {"registration only (nominal)": load_model(cfg.robot)}
@@ -393,7 +393,8 @@ def mukca_summary(rows: list[dict], config: Path) -> list[dict]:
 def cross_matrix(ext: Path, reports: Path, configs: Path) -> list[dict]:
     """Each folder's pooled model (its only model when it has one placement) on every folder's
     data: mean spread (mm) over all its placements — which folders behave as one robot."""
-    from pipeline.kinematics import load_model, tool_points
+    from pipeline.kinematics import tool_points
+    from pipeline.io.models import load_model
 
     placements = mukca_placements(ext.resolve())
     models = {"nominal": load_model(configs / "panda_mukca.yaml")}

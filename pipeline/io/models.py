@@ -13,7 +13,7 @@ from pipeline.errors import InputError
 from pipeline.io.files import atomic_write_text
 from pipeline.kinematics.dh import convert
 from pipeline.kinematics.model import BASE_KEYS, DH_KEYS, RobotModel
-from pipeline.kinematics.urdf import model_from_urdf, to_urdf
+from pipeline.io.urdf import model_from_urdf, to_urdf
 
 
 def model_from_spec(spec: ModelFile, path: str | Path) -> RobotModel:

@@ -1,41 +1,25 @@
-"""URDF import (a serial chain → DH model through the axes routine) and export.
+"""URDF files: read a serial chain (revolute, continuous, prismatic and fixed joints) into a
+DH model, and write a model as URDF.
 
-Import reads the XML directly (revolute, continuous, prismatic and fixed joints), walks the
-chain ``base_link → tip_link``, takes every moving joint's axis line at q = 0 in the base link
-and builds the DH model with :func:`pipeline.kinematics.dh.dh_from_axes` [2.1–2.5]; the fixed
-offsets end up in ``T_world_base`` (DH frame 0 in the URDF base link) and in ``T_last_tool``
-/ the tool point (the tip link in DH frame n). So FK of the model equals the URDF's FK.
+The XML is read with the standard library's ElementTree on purpose: the reader needs only the
+joint elements, must report the exact line of malformed XML, and must not depend on meshes
+being resolvable (yourdfpy, the URDF client the tests use, loads the written files back).
+The maths (chain → DH) is :func:`pipeline.kinematics.serial_chain.model_from_chain`.
 """
 from __future__ import annotations
 
 import warnings
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from pipeline.errors import InputError
-from pipeline.geometry import make_transform, unit
-from pipeline.kinematics.dh import dh_transform, model_from_axes, trans
+from pipeline.geometry import make_transform
+from pipeline.kinematics.dh import trans
 from pipeline.kinematics.model import RobotModel
-
-CONTINUOUS_LIMIT = np.pi
-
-
-@dataclass(frozen=True)
-class UrdfJoint:
-    name: str
-    type: str
-    parent: str
-    child: str
-    origin: np.ndarray  # 4x4 parent -> joint frame
-    axis: np.ndarray
-    lower: float
-    upper: float
-    velocity: float | None
-
+from pipeline.kinematics.serial_chain import CONTINUOUS_LIMIT, ChainJoint, chain, fixed_parts, model_from_chain
 
 def _floats(text: str | None, n: int, default, where: str, file) -> np.ndarray:
     if text is None:
@@ -54,7 +38,7 @@ def origin_transform(xyz, rpy) -> np.ndarray:
     return make_transform(Rotation.from_euler("xyz", rpy).as_matrix(), xyz)
 
 
-def parse_urdf(path: str | Path) -> dict[str, UrdfJoint]:
+def parse_urdf(path: str | Path) -> dict[str, ChainJoint]:
     """Joints of a URDF file keyed by child link."""
     path = Path(path)
     try:
@@ -87,55 +71,18 @@ def parse_urdf(path: str | Path) -> dict[str, UrdfJoint]:
             upper = float(lim.get("upper", 0.0))
         if lim is not None and lim.get("velocity") is not None:
             vel = float(lim.get("velocity"))
-        joints[child.get("link")] = UrdfJoint(name, jtype, parent.get("link"), child.get("link"),
+        joints[child.get("link")] = ChainJoint(name, jtype, parent.get("link"), child.get("link"),
                                               origin_transform(xyz, rpy), axis, lower, upper, vel)
     return joints
-
-
-def chain(joints: dict[str, UrdfJoint], base_link: str, tip_link: str, file=None) -> list[UrdfJoint]:
-    """Joints from ``base_link`` to ``tip_link`` in order."""
-    out = []
-    link = tip_link
-    while link != base_link:
-        if link not in joints:
-            raise InputError(f"no chain from '{base_link}' to '{tip_link}' (link '{link}' has no parent joint)",
-                             file=file, key="urdf.base_link / urdf.tip_link")
-        out.append(joints[link])
-        link = joints[link].parent
-    return out[::-1]
-
-
-def axes_at_zero(ch: list[UrdfJoint]):
-    """Axis points, directions and types of the moving joints, and the tip pose, at q = 0."""
-    T = np.eye(4)
-    pts, dirs, moving = [], [], []
-    for j in ch:
-        T = T @ j.origin
-        if j.type != "fixed":
-            pts.append(T[:3, 3].copy())
-            dirs.append(unit(T[:3, :3] @ j.axis))
-            moving.append(j)
-    return np.array(pts), np.array(dirs), moving, T
 
 
 def model_from_urdf(path: str | Path, base_link: str, tip_link: str, name: str | None = None,
                     convention: str = "standard_dh") -> RobotModel:
     """DH model of the URDF chain ``base_link → tip_link`` with FK equal to the URDF's."""
-    joints = parse_urdf(path)
-    ch = chain(joints, base_link, tip_link, file=path)
-    pts, dirs, moving, T_tip = axes_at_zero(ch)
-    if not moving:
+    ch = chain(parse_urdf(path), base_link, tip_link, file=path)
+    if all(j.type == "fixed" for j in ch):
         raise InputError(f"chain '{base_link}' → '{tip_link}' has no moving joint", file=path)
-    n = len(moving)
-    template = RobotModel(
-        name=name or Path(path).stem, convention=convention,
-        joint_names=[j.name for j in moving],
-        joint_types=["prismatic" if j.type == "prismatic" else "revolute" for j in moving],
-        a=np.zeros(n), alpha=np.zeros(n), d=np.zeros(n), theta=np.zeros(n),
-        q_min=[j.lower for j in moving], q_max=[j.upper for j in moving],
-        v_max=None if any(j.velocity is None for j in moving) else [j.velocity for j in moving])
-    model, _ = model_from_axes(template, pts, dirs, T_tip)
-    return model
+    return model_from_chain(ch, name or Path(path).stem, convention)
 
 
 # --------------------------------------------------------------------------- export
@@ -146,14 +93,6 @@ def _origin_xml(T: np.ndarray) -> str:
     f = " ".join
     return (f'<origin xyz="{f(repr(float(v)) for v in T[:3, 3])}" '
             f'rpy="{f(repr(float(v)) for v in rpy)}"/>')
-
-
-def fixed_parts(model: RobotModel) -> list[np.ndarray]:
-    """The constant part of each joint transform, with the joint motion factored out:
-    standard ``^{i-1}T_i = M(q_i) · C_i``, modified ``^{i-1}T_i = C_i · M(q_i)`` where M is
-    ``Rz(q)`` (revolute) or ``Tz(q)`` (prismatic) — both commute with Rz(θ)/Tz(d)."""
-    return [dh_transform(model.convention, model.a[i], model.alpha[i], model.d[i], model.theta[i])
-            for i in range(model.n_joints)]
 
 
 def to_urdf(model: RobotModel) -> str:
