@@ -14,43 +14,10 @@ PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 
 
 def project_root() -> Path:
+    """The project folder: the working directory when it holds a ``configs/`` folder (a
+    checkout or a lab's project), else the folder the package was installed from."""
     cwd = Path.cwd()
     return cwd if (cwd / "configs").is_dir() else PACKAGE_ROOT
-
-
-def configs_dir() -> Path:
-    return project_root() / "configs"
-
-
-def robots_dir() -> Path:
-    return configs_dir() / "robots"
-
-
-def reports_dir() -> Path:
-    return project_root() / "reports"
-
-
-def benchmarks_dir() -> Path:
-    return reports_dir() / "benchmarks"
-
-
-def robot_config(name_or_path: str | Path) -> Path:
-    """A robot name in ``configs/robots/`` or a path to a robot YAML / model.yaml."""
-    p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        if not p.exists():
-            raise InputError("robot file not found", file=p)
-        return p
-    cand = robots_dir() / f"{name_or_path}.yaml"
-    if not cand.exists():
-        known = ", ".join(sorted(x.stem for x in robots_dir().glob("*.yaml"))) or "none"
-        raise InputError(f"unknown robot '{name_or_path}'", file=robots_dir(),
-                         expected=f"one of: {known}, or a path to a robot YAML")
-    return cand
-
-
-def robot_configs() -> list[Path]:
-    return sorted(robots_dir().glob("*.yaml"))
 
 
 @dataclass(frozen=True)
@@ -61,12 +28,37 @@ class Catalog:
     processed: Path
     reports: Path
     config: Path
+    root: Path = PACKAGE_ROOT        # the project folder: configs/ (robots, simulation) live there
 
     @classmethod
     def default(cls, raw=None, processed=None, reports=None, config=None) -> "Catalog":
         root = project_root()
         return cls(Path(raw or root / "raw"), Path(processed or root / "processed"),
-                   Path(reports or root / "reports"), Path(config or root / "configs" / "pipeline.yaml"))
+                   Path(reports or root / "reports"), Path(config or root / "configs" / "pipeline.yaml"), root)
+
+    # configs -------------------------------------------------------------------------
+    def configs_dir(self) -> Path:
+        return self.root / "configs"
+
+    def robots_dir(self) -> Path:
+        return self.configs_dir() / "robots"
+
+    def robot_configs(self) -> list[Path]:
+        return sorted(self.robots_dir().glob("*.yaml"))
+
+    def robot_config(self, name_or_path: str | Path) -> Path:
+        """A robot name in ``configs/robots/`` or a path to a robot YAML / model.yaml."""
+        p = Path(name_or_path)
+        if p.suffix in (".yaml", ".yml") or p.exists():
+            if not p.exists():
+                raise InputError("robot file not found", file=p)
+            return p
+        cand = self.robots_dir() / f"{name_or_path}.yaml"
+        if not cand.exists():
+            known = ", ".join(x.stem for x in self.robot_configs()) or "none"
+            raise InputError(f"unknown robot '{name_or_path}'", file=self.robots_dir(),
+                             expected=f"one of: {known}, or a path to a robot YAML")
+        return cand
 
     # raw -----------------------------------------------------------------------------
     def session_dir(self, session: str) -> Path:
@@ -103,6 +95,9 @@ class Catalog:
     def report_dir(self, dataset: str, repetition: int | None = None) -> Path:
         d = self.reports / dataset
         return d / f"rep{repetition}" if repetition is not None else d
+
+    def robot_reports_dir(self) -> Path:
+        return self.reports / "robots"
 
     def summary_file(self) -> Path:
         return self.reports / "summary.md"

@@ -11,10 +11,10 @@ import pandas as pd
 import pytest
 import yaml
 
-from pipeline.dag import Context, Task, run_graph, summarise
+from pipeline.dag.runner import Context, Task, run_graph, summarise
 from pipeline.catalog import Catalog
 from pipeline.io.models import load_model
-from pipeline.run import run_pipeline
+from pipeline.dag.run import run_pipeline
 from synthetic import perturbed, socket_configurations
 
 BALL = [0.0, 0.0, 0.15]
@@ -54,8 +54,8 @@ def summary(root, tag):
 
 
 def test_local_cluster_over_tcp_gives_the_same_results(project):
-    assert run_pipeline(**kw(project, "threads"), scheduler="threads", verbose=False) == 0
-    assert run_pipeline(**kw(project, "cluster"), scheduler="local-cluster", workers=2, verbose=False) == 0
+    assert run_pipeline(**kw(project, "threads"), scheduler="threads", verbose=False, allow_untrusted=True) == 0
+    assert run_pipeline(**kw(project, "cluster"), scheduler="local-cluster", workers=2, verbose=False, allow_untrusted=True) == 0
     a, b = summary(project, "threads"), summary(project, "cluster")
     pd.testing.assert_frame_equal(a.reset_index(drop=True), b.reset_index(drop=True))
 
@@ -63,7 +63,7 @@ def test_local_cluster_over_tcp_gives_the_same_results(project):
 def test_sigkill_midway_then_rerun_is_consistent(project):
     ref = summary(project, "threads") if (project / "threads").exists() else None
     if ref is None:
-        assert run_pipeline(**kw(project, "threads"), verbose=False) == 0
+        assert run_pipeline(**kw(project, "threads"), verbose=False, allow_untrusted=True) == 0
         ref = summary(project, "threads")
     k = kw(project, "killed")
     args = [sys.executable, "-m", "pipeline", "run", "--config", str(k["config"]), "--raw", str(k["raw"]),
@@ -84,8 +84,8 @@ def test_sigkill_midway_then_rerun_is_consistent(project):
     import json
     for rec in manifest.glob("*.json"):
         for out in json.loads(rec.read_text())["outputs"]:
-            assert os.path.exists(out), (rec.name, out)
-    assert run_pipeline(**k, verbose=False) == 0
+            assert os.path.exists(out["path"]) and os.path.getsize(out["path"]) == out["size"], (rec.name, out)
+    assert run_pipeline(**k, verbose=False, allow_untrusted=True) == 0
     got = summary(project, "killed")
     pd.testing.assert_frame_equal(ref.reset_index(drop=True), got.reset_index(drop=True))
     assert not list((project / "killed").rglob(".*.tmp"))

@@ -11,15 +11,16 @@ import pytest
 from pipeline.geometry import fit_rigid_transform, transform_points
 from pipeline.kinematics import tool_points
 from pipeline.io.models import load_model
-from pipeline.run import run_pipeline
+from pipeline.dag.run import run_pipeline
 from conftest import simulate_small
 
 
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
     root = simulate_small(tmp_path_factory.mktemp("e2e"))
+    # the small preset's RSA has too few windows to be trusted: exit 1 unless allowed
     code = run_pipeline(config=root / "pipeline.yaml", raw=root / "raw", processed=root / "processed",
-                        reports=root / "reports", scheduler="threads")
+                        reports=root / "reports", scheduler="threads", allow_untrusted=True)
     return root, code
 
 
@@ -76,12 +77,12 @@ def test_rerun_is_cached_and_a_change_reruns_downstream_only(small, capsys):
     root, _ = small
     kw = dict(config=root / "pipeline.yaml", raw=root / "raw", processed=root / "processed", reports=root / "reports")
     capsys.readouterr()
-    assert run_pipeline(**kw) == 0
+    assert run_pipeline(**kw, allow_untrusted=True) == 0
     assert "[    ran]" not in capsys.readouterr().out
     joints = root / "raw/grid/joints.csv"
     lines = joints.read_text().splitlines()
     joints.write_text("\n".join(lines[:-5]) + "\n")
-    assert run_pipeline(**kw) == 0
+    assert run_pipeline(**kw, allow_untrusted=True) == 0
     ran = {l.split()[-1] for l in capsys.readouterr().out.splitlines() if "[    ran]" in l}
     assert {"session/grid/ingest", "session/grid/sync"} <= ran
     assert not any(k.startswith(("session/rsa", "session/circles", "dataset/RSA/identify", "dataset/GEO/identify",
@@ -113,7 +114,7 @@ def test_dualbase_runs_as_a_dag_stage(tmp_path):
     cfg = {"datasets": {"cell": {"method": "dualbase", "dualbase_config": str(ex / "dualbase.yaml")}}}
     (tmp_path / "pipeline.yaml").write_text(yaml.safe_dump(cfg))
     code = run_pipeline(config=tmp_path / "pipeline.yaml", raw=tmp_path / "raw", processed=tmp_path / "processed",
-                        reports=tmp_path / "reports", verbose=False)
+                        reports=tmp_path / "reports", verbose=False, allow_untrusted=True)
     assert code == 0
     assert (tmp_path / "reports/cell/report.md").exists() and (tmp_path / "processed/cell/points.parquet").exists()
 
@@ -135,7 +136,7 @@ def test_exact_recordings_reproduce_the_truth(tmp_path):
     cfg["validation"] = ["grid"]
     (tmp_path / "pipeline.yaml").write_text(yaml.safe_dump(cfg))
     code = run_pipeline(config=tmp_path / "pipeline.yaml", raw=raw, processed=tmp_path / "processed",
-                        reports=tmp_path / "reports", scheduler="threads", verbose=False)
+                        reports=tmp_path / "reports", scheduler="threads", verbose=False, allow_untrusted=True)
     assert code == 0
     truth = load_model(raw / "_truth/model.yaml")      # tool points: Tool origin, ball, markers
     for ds, k, tol in (("GEO", 0, 5e-6), ("Pall", 1, 1e-8)):

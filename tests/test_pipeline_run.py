@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from pipeline.io.models import load_model
-from pipeline.run import run_pipeline
+from pipeline.dag.run import run_pipeline
 from synthetic import perturbed, socket_configurations
 
 BALL = [0.0, 0.0, 0.15]
@@ -49,7 +49,7 @@ def project(tmp_path_factory):
 
 def run(root, **kw):
     return run_pipeline(config=root / "pipeline.yaml", raw=root / "raw", processed=root / "processed",
-                        reports=root / "reports", **kw)
+                        reports=root / "reports", **kw, allow_untrusted=True)
 
 
 def test_run_writes_models_results_and_reports(project, capsys):

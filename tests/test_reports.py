@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from pipeline.run import run_pipeline
+from pipeline.dag.run import run_pipeline
 from conftest import simulate_small
 
 MM = 1e3
@@ -23,7 +23,7 @@ def run(tmp_path_factory):
     cfg["validation"] = ["RSA", "grid", "sph_P2_r1"]                               # two mocap sets, one closed chain
     (root / "pipeline.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     code = run_pipeline(config=root / "pipeline.yaml", raw=root / "raw", processed=root / "processed",
-                        reports=root / "reports", verbose=False)
+                        reports=root / "reports", verbose=False, allow_untrusted=True)
     return root, code, cfg
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,8 @@ import pytest
 import yaml
 
 from pipeline import catalog as C
-from pipeline import dag, graph
+from pipeline.dag import graph, runner
+from pipeline.tasks.scope import Scope
 from pipeline.config import PipelineFile, load_yaml
 from pipeline.io.parquet import read_parquet, write_parquet
 from pipeline.kinematics import joint_axes, tool_points
@@ -53,24 +55,31 @@ def column(entity: dict, name: str) -> list:
     return [v for b in entity["batches"] for v in b[name]]
 
 
-def context(root: Path, config: dict) -> dag.Context:
+@dataclass(frozen=True)
+class Ctx:
+    """The runner's context for running tasks, and the report functions' view (catalog + scope)."""
+
+    catalog: C.Catalog
+    config: PipelineFile
+    scope: Scope
+    run: runner.Context
+
+
+def context(root: Path, config: dict) -> Ctx:
     (root / "pipeline.yaml").write_text(yaml.safe_dump(config))
     cat = C.Catalog.default(root / "raw", root / "processed", root / "reports", root / "pipeline.yaml")
-    return dag.Context(cat, load_yaml(PipelineFile, cat.config), verbose=False)
+    cfg = load_yaml(PipelineFile, cat.config)
+    return Ctx(cat, cfg, Scope.from_config(cfg), runner.Context(cat, verbose=False))
 
 
 @pytest.fixture(scope="module")
 def project(tmp_path_factory):
-    """The small simulated set, every task of CONFIG run, plus the rerun task registered as the
-    lead registers it (a report task after the validations and the summary)."""
+    """The small simulated set, every task of CONFIG run (the rerun task among them)."""
     root = tmp_path_factory.mktemp("rerun")
     simulate_all(load_simulation_config(SIM_CONFIG, ["small"]), root / "raw")
     ctx = context(root, CONFIG)
-    tasks = graph.build(ctx)
-    validations = [k for k, t in tasks.items() if t.kind == "validation"]
-    tasks["report/rerun"] = dag.Task("report/rerun", R.write_recordings, validations + ["report/summary"], [],
-                                     {}, R.outputs(ctx.catalog, ctx.config), "report")
-    results = dag.run_graph(ctx, tasks, scheduler="sync")
+    tasks = graph.build(ctx.run, ctx.config)
+    results = runner.run_graph(ctx.run, tasks, scheduler="sync")
     assert results["report/rerun"]["status"] == "ran", results["report/rerun"]
     return ctx, results
 
@@ -301,7 +310,8 @@ def test_geo_circles_and_axes(project, tmp_path):
     ctx0, _ = project
     cat = scratch(ctx0.catalog, tmp_path, "circles", [])
     cfg = {**CONFIG, "datasets": {**CONFIG["datasets"], "GEO": {"method": "geometric", "sessions": ["circles"]}}}
-    ctx = dag.Context(cat, context(tmp_path, cfg).config, verbose=False)
+    c = context(tmp_path, cfg)
+    ctx = Ctx(cat, c.config, c.scope, runner.Context(cat, verbose=False))
     true = perturbed(load_model("panda").with_tool_points([[0.0, 0.0, 0.0725]]), seed=5)
     synthetic_circles(cat, "circles", true)
     y = write_model_yaml(true, tmp_path / "model.yaml")

@@ -7,13 +7,14 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from pipeline import catalog
+from pipeline.catalog import Catalog
 from pipeline.config import ModelFile, load_yaml
 from pipeline.errors import InputError
 from pipeline.io.files import atomic_write_text
 from pipeline.kinematics.dh import convert
 from pipeline.kinematics.model import BASE_KEYS, DH_KEYS, RobotModel
 from pipeline.io.urdf import model_from_urdf, to_urdf
+from pipeline.kinematics.serial_chain import dh_to_joint_frames, transform_inertials
 
 
 def model_from_spec(spec: ModelFile, path: str | Path) -> RobotModel:
@@ -33,13 +34,16 @@ def model_from_spec(spec: ModelFile, path: str | Path) -> RobotModel:
             raise InputError(f"joints {missing} have no 'limits'", file=path, key="joints.*.limits",
                              expected="[min, max] in rad (revolute) or m (prismatic)")
         vmax = [j.max_velocity for j in joints]
+        effort = [j.effort for j in joints]
         model = RobotModel(
             name=spec.robot, convention=spec.convention,
             joint_names=[j.name for j in joints], joint_types=[j.type for j in joints],
             a=[j.a for j in joints], alpha=[j.alpha for j in joints],
             d=[j.d for j in joints], theta=[j.theta for j in joints],
             q_min=[j.limits[0] for j in joints], q_max=[j.limits[1] for j in joints],
-            v_max=None if any(v is None for v in vmax) else vmax)
+            v_max=None if any(v is None for v in vmax) else vmax,
+            effort=None if any(v is None for v in effort) else effort)
+        model = _with_inertials(model, joints)
         if spec.tool_frame is not None:
             model = model.replace(T_last_tool=np.array(spec.tool_frame, float))
         if spec.tool_points is None:
@@ -54,10 +58,40 @@ def model_from_spec(spec: ModelFile, path: str | Path) -> RobotModel:
     return model
 
 
-def load_model(name_or_path: str | Path) -> RobotModel:
-    """A robot by name (``configs/robots/<name>.yaml``) or any robot YAML / model.yaml path."""
-    path = catalog.robot_config(name_or_path)
+def _with_inertials(model: RobotModel, joints) -> RobotModel:
+    """``inertial:`` of the joints (DH frame i of the file) → ``RobotModel.inertials`` (joint
+    frames F_i)."""
+    if all(j.inertial is None for j in joints):
+        return model
+    X = np.full((model.n_joints, 10), np.nan)
+    for i, j in enumerate(joints):
+        if j.inertial is not None:
+            X[i] = [j.inertial.mass, *j.inertial.com, *j.inertial.inertia]
+    # DH frame i in F_i is O_i⁻¹ (F_i = DH_i · O_i)
+    T = np.linalg.inv(dh_to_joint_frames(model))
+    return model.replace(inertials=transform_inertials(X, T))
+
+
+def load_model(name_or_path: str | Path, catalog: Catalog | None = None) -> RobotModel:
+    """A robot by name (``configs/robots/<name>.yaml`` of the project) or any robot YAML /
+    model.yaml path."""
+    path = (catalog or Catalog.default()).robot_config(name_or_path)
     return model_from_spec(load_yaml(ModelFile, path), path)
+
+
+def robot_files(name_or_path: str | Path, catalog: Catalog | None = None) -> list[Path]:
+    """The files a robot's model is read from: its YAML and the URDF it names (for
+    fingerprints: an edited robot config reruns everything that used it)."""
+    path = (catalog or Catalog.default()).robot_config(name_or_path)
+    files = [path]
+    try:
+        spec = load_yaml(ModelFile, path)
+    except InputError:
+        return files            # the reader reports it where the model is needed
+    if spec.urdf is not None:
+        urdf = Path(spec.urdf.file)
+        files.append(urdf if urdf.is_absolute() else (path.parent / urdf).resolve())
+    return files
 
 
 def _num(v: float) -> float:
@@ -69,12 +103,19 @@ def model_to_dict(model: RobotModel, std: dict[str, float | None] | None = None,
     """The model.yaml contract as a plain dict (SI units). ``std``: 1σ per parameter name
     (:meth:`RobotModel.parameter_names`), ``None`` where fixed."""
     joints = []
+    inertials = None if model.inertials is None else \
+        transform_inertials(model.inertials, dh_to_joint_frames(model))   # F_i -> DH frame i
     for i in range(model.n_joints):
         j = {"name": model.joint_names[i], "type": model.joint_types[i]}
         j.update({k: float(getattr(model, k)[i]) for k in DH_KEYS})
         j["limits"] = [float(model.q_min[i]), float(model.q_max[i])]
         if model.v_max is not None:
             j["max_velocity"] = float(model.v_max[i])
+        if model.effort is not None:
+            j["effort"] = float(model.effort[i])
+        if inertials is not None and np.isfinite(inertials[i]).all():
+            x = [_num(v) for v in inertials[i]]
+            j["inertial"] = {"mass": x[0], "com": x[1:4], "inertia": x[4:]}
         joints.append(j)
     out = {"robot": model.name, "convention": model.convention, "joints": joints,
            "tool_points": [[float(v) for v in p] for p in model.tool_points],

@@ -15,7 +15,6 @@ task.
 """
 from __future__ import annotations
 
-import os
 import re
 import time
 import uuid
@@ -77,21 +76,10 @@ def circle_polyline(centre, normal, radius, n: int = 97) -> np.ndarray:
     return np.asarray(centre, float) + radius * (np.cos(t) * u + np.sin(t) * w)
 
 
-_CACHE: dict = {}
-
-
 def _cached(kind: str, paths, make):
-    """``make()``, reused while the files ``paths`` are unchanged: a recording reads the same
-    model and session files many times."""
-    try:
-        key = (kind,) + tuple((str(p), os.stat(p).st_mtime_ns, os.stat(p).st_size) for p in paths)
-    except OSError:
-        return make()
-    if key not in _CACHE:
-        if len(_CACHE) > 512:
-            _CACHE.clear()
-        _CACHE[key] = make()
-    return _CACHE[key]
+    from pipeline.io.file_cache import cached
+
+    return cached(kind, paths, make)
 
 
 def model_file(path):
@@ -101,24 +89,24 @@ def model_file(path):
 
 
 def session_spec(catalog, session: str):
-    from pipeline.stages.session import load_session
+    from pipeline.tasks.sessions import load_session
 
     return _cached("session", [catalog.session_yaml(session)], lambda: load_session(catalog, session))
 
 
 def nominal_model(catalog, session: str):
     """The session's nominal robot with its tool (:func:`pipeline.stages.session.session_model`)."""
-    from pipeline.catalog import robot_config
-    from pipeline.stages.session import session_model
+    from pipeline.io.models import robot_files
+    from pipeline.tasks.sessions import session_model
 
     spec = session_spec(catalog, session)
-    return _cached("nominal", [catalog.session_yaml(session), robot_config(spec.robot)],
+    return _cached("nominal", [catalog.session_yaml(session), *robot_files(spec.robot)],
                    lambda: session_model(spec))
 
 
 def with_session_tool(catalog, model, session: str, tool_nominal):
     """:func:`pipeline.datasets._with_session_tool` with the cached nominal tool."""
-    from pipeline.datasets import _with_session_tool
+    from pipeline.tasks.validate import _with_session_tool
 
     return _with_session_tool(model, nominal_model(catalog, session).tool_points, tool_nominal)
 
@@ -363,13 +351,12 @@ def base_streams(rec, s: str, base, nominal, cal, rows: int = MAX_ROWS) -> dict[
 
 def validation_geometry(catalog, model, session: str, model_frame: str, tool_nominal=None,
                         align: str = "auto") -> dict:
-    """:func:`pipeline.datasets.validation_points` (what validation compares, as points) with
-    the cached nominal tool; ``‖predicted − target‖`` raveled is the session's error column in
+    """:func:`pipeline.tasks.validate.validation_points` (what validation compares, as points);
+    ``‖predicted − target‖`` raveled is the session's error column in
     ``<dataset>_errors.parquet`` (checked by the caller)."""
-    from pipeline.datasets import validation_points
+    from pipeline.tasks.validate import validation_points
 
-    return validation_points(catalog, model, session, model_frame, tool_nominal, align,
-                             session_tool=nominal_model(catalog, session).tool_points)
+    return validation_points(catalog, model, session, model_frame, tool_nominal, align)
 
 
 NOMINAL_ENTRY = {"label": "nominal", "model_yaml": None, "frame": "nominal"}
@@ -382,8 +369,6 @@ def validation_streams(rec, ctx, entry: str, payload: dict, nominal_errors, erro
     and the error arrows (``/robot/validation/<entry>/…``). ``nominal_entry``: the nominal's
     models entry of its validate payload (its frame decides the registration)."""
     import rerun as rr
-
-    from pipeline.datasets import validation_sessions
 
     cat = ctx.catalog
     e = part(entry)
@@ -400,7 +385,7 @@ def validation_streams(rec, ctx, entry: str, payload: dict, nominal_errors, erro
                 notes.append(f"errors on `{entry}` ({label}): {len(keep)} of {len(g)} samples")
     pooled = _pooled(payload)
     nom = nominal_entry or NOMINAL_ENTRY
-    sessions = validation_sessions(ctx, entry)
+    sessions = ctx.scope.validation_sessions(entry)
     recorded = {"nominal": nominal_errors, "calibrated": errors}
     for label, color in (("nominal", NOMINAL), ("calibrated", CALIBRATED)):
         m = nom if label == "nominal" else pooled
@@ -465,12 +450,12 @@ def geo_streams(rec, ctx, dataset: str, payload: dict, notes: list[str]) -> dict
     configuration (arrows labelled with the payload's per-joint diagnostics)."""
     import rerun as rr
 
-    from pipeline.datasets_extra import geometric_segments
+    from pipeline.tasks.data import geometric_segments
     from pipeline.geometry import fit_circle
     from pipeline.kinematics import joint_axes
 
     cat = ctx.catalog
-    session = ctx.config.datasets[dataset].sessions[0]
+    session = ctx.scope.datasets[dataset].sessions[0]
     pooled = _pooled(payload)
     try:
         segments = geometric_segments(cat, session)
@@ -532,11 +517,9 @@ def geo_streams(rec, ctx, dataset: str, payload: dict, notes: list[str]) -> dict
 # --------------------------------------------------------------------------- one recording
 def dataset_sessions(ctx, dataset: str) -> list[str]:
     """The dataset's sessions, then those of its validation sets, each once."""
-    from pipeline.datasets import validation_sessions
-
-    out = list(ctx.config.datasets[dataset].sessions)
-    for entry in ctx.config.validation:
-        out += validation_sessions(ctx, entry)
+    out = list(ctx.scope.datasets[dataset].sessions)
+    for entry in ctx.scope.validation:
+        out += ctx.scope.validation_sessions(entry)
     return list(dict.fromkeys(out))
 
 
@@ -575,10 +558,10 @@ def write_recording(ctx, payload: dict, path: str | Path | None = None, nominal_
         for s in sessions:
             counts.update(session_streams(rec, cat, s, payload, notes, rows_per_session(len(sessions))))
         counts.update(socket_points(rec, payload))
-        if ctx.config.datasets[ds].method == "geometric":
+        if ctx.scope.datasets[ds].method == "geometric":
             counts.update(geo_streams(rec, ctx, ds, payload, notes))
         nominal_errors, errors = errors_of("nominal"), errors_of(ds)
-        for entry in ctx.config.validation:
+        for entry in ctx.scope.validation:
             counts.update(validation_streams(rec, ctx, entry, payload, nominal_errors, errors, notes, nominal_entry))
         report = cat.report_dir(ds) / "report.md"
         if report.exists():
@@ -609,20 +592,14 @@ def about_text(ds: str, payload: dict, notes: list[str]) -> str:
 
 
 # --------------------------------------------------------------------------- the DAG task
-def recorded_datasets(config, datasets=None) -> list[str]:
-    """Datasets that get a recording: every one with a validate task (not dualbase)."""
-    names = list(config.datasets) if datasets is None else list(datasets)
-    return [n for n in names if config.datasets[n].method != "dualbase"]
-
-
-def outputs(catalog, config, datasets=None) -> list[Path]:
-    return [catalog.rerun_file(n) for n in recorded_datasets(config, datasets)]
-
-
-def write_recordings(ctx, task, *records):
+def write_recordings(run, task, *records):
     """The report task: one ``.rrd`` per dataset whose validation succeeded. Records without a
     dataset's validation payload (the nominal validation, the summary task) are ignored; a
-    dataset whose recording fails does not stop the others, but fails the task afterwards."""
+    dataset whose recording fails does not stop the others, but fails the task afterwards.
+    A dataset without a validation this run loses its old recording (it would be stale)."""
+    from pipeline.tasks.scope import ReportEnv, Scope
+
+    ctx = ReportEnv(run.catalog, Scope.from_params(task.params))
     done, failed = {}, {}
     ok = [r for r in records if r.get("status") in ("ran", "cached")]
     nominal = next(((r["payload"].get("models") or [None])[0] for r in ok
@@ -631,7 +608,7 @@ def write_recordings(ctx, task, *records):
         p = r.get("payload") or {}
         if r.get("status") not in ("ran", "cached") or "stats" not in p or p.get("dataset") in (None, "nominal"):
             continue
-        if p["dataset"] not in ctx.config.datasets:
+        if p["dataset"] not in ctx.scope.datasets:
             continue
         try:
             out = write_recording(ctx, p, nominal_entry=nominal)
@@ -639,6 +616,9 @@ def write_recordings(ctx, task, *records):
             failed[p["dataset"]] = f"{type(exc).__name__}: {exc}"
             continue
         done[p["dataset"]] = {"path": out["path"], "bytes": out["bytes"], "seconds": round(out["seconds"], 3)}
+    for ds in task.params["order"]:
+        if ds not in done:
+            ctx.catalog.rerun_file(ds).unlink(missing_ok=True)
     if failed:
         raise RuntimeError("rerun recordings failed: " + "; ".join(f"{k}: {v}" for k, v in failed.items()))
     return {"recordings": done}

@@ -19,6 +19,7 @@ from pipeline.identify.uncertainty import expected_improvement
 from pipeline.io.files import atomic_write_text
 from pipeline.io.parquet import read_parquet, write_parquet
 from pipeline.report import plots as P
+from pipeline.report.markdown import table as md_table
 
 MM = 1e3
 MAX_PAIRS = 25            # strongly correlated pairs listed in a report
@@ -41,12 +42,6 @@ def _g(v) -> str:
     if v is None or (isinstance(v, float) and not np.isfinite(v)):
         return "—"
     return f"{v:.3g}" if isinstance(v, float) else str(v)
-
-
-def md_table(header: list[str], rows: list[list]) -> list[str]:
-    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    out += ["| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |" for r in rows]
-    return out
 
 
 def _pooled(models: list[dict]) -> dict | None:
@@ -148,25 +143,18 @@ def _n_parameters(catalog, ds: str, label: str, model: dict) -> int | None:
     return n or None
 
 
-_PARAMS: dict = {}
-
-
 def _parameters(catalog, ds: str) -> pd.DataFrame:
     """``<ds>_parameters.parquet`` (cached per file version within a process)."""
+    from pipeline.io.file_cache import cached
+
     f = catalog.results_file(f"{ds}_parameters")
-    try:
-        key = (str(f), os.stat(f).st_mtime_ns)
-    except OSError:
+    if not f.exists():
         return pd.DataFrame()
-    if key not in _PARAMS:
-        if len(_PARAMS) > 64:
-            _PARAMS.clear()
-        _PARAMS[key] = read_parquet(f)[0]
-    return _PARAMS[key]
+    return cached("parameters", [f], lambda: read_parquet(f)[0])
 
 
 def _method(ctx, ds: str, model: dict) -> str:
-    spec = ctx.config.datasets.get(ds) if ctx is not None else None
+    spec = ctx.scope.datasets.get(ds) if ctx is not None else None
     return spec.method if spec is not None else model.get("method", "")
 
 
@@ -202,16 +190,15 @@ def _failed_name(rec: dict) -> str:
 
 
 def _own_sets(ctx, ds: str) -> set:
-    from pipeline.datasets import validation_sessions
-
-    spec = ctx.config.datasets.get(ds)
+    spec = ctx.scope.datasets.get(ds)
     if spec is None:
         return set()
     mine = set(spec.sessions)
-    return {e for e in ctx.config.validation if mine & set(validation_sessions(ctx, e))}
+    return {e for e in ctx.scope.validation if mine & set(ctx.scope.validation_sessions(e))}
 
 
-def summary_markdown(ctx, models: dict[str, list[dict]], stats: pd.DataFrame, failed: list[dict]) -> str:
+def summary_markdown(ctx, models: dict[str, list[dict]], stats: pd.DataFrame, failed: list[dict],
+                     unavailable: dict[str, str] | None = None) -> str:
     lines = ["# Calibration summary", "",
              "Every model (nominal included) on every validation set: position error ‖e_p‖ per "
              "sample, mean / std / max in mm. Closed-chain sets: distance of each ball position from "
@@ -240,6 +227,14 @@ def summary_markdown(ctx, models: dict[str, list[dict]], stats: pd.DataFrame, fa
         lines += models_table(ctx, models)
     if not stats.empty:
         lines += ["", "## Validation matrix"] + validation_rows(stats) + repetition_table(stats)
+    elif not ctx.scope.validation:
+        lines += ["", "## Validation matrix", "", "No validation sets are configured (`validation: []`): "
+                  "the models are calibrated but not scored on held-out data.", ""]
+    if unavailable:
+        lines += ["", "## Unavailable validation sets", "",
+                  "These sets were not scored (their recordings failed upstream); every other set and "
+                  "every model is unaffected.", ""]
+        lines += md_table(["validation set", "why"], [[e, why.splitlines()[0]] for e, why in unavailable.items()])
     if failed:
         lines += ["", "## Failed", "",
                   "A skipped validation's cause is its upstream task's error (printed by `pipeline run`).", ""]
@@ -553,17 +548,15 @@ def dataset_figures(ctx, ds: str, models: list[dict], nominal_entry: dict | None
                     caches: dict, renderer: P.Renderer) -> dict:
     """Gather what a dataset's figures show and hand them to ``renderer`` (keys ``(ds, figure)``);
     returns ``extra`` for :func:`dataset_report` (notes, coverage, the tool-path set)."""
-    from pipeline.datasets import validation_sessions
-
     cat = ctx.catalog
     out_dir = cat.report_dir(ds).resolve()
-    spec = ctx.config.datasets.get(ds)
+    spec = ctx.scope.datasets.get(ds)
     sessions = list(spec.sessions) if spec is not None else []
     pooled = _pooled(models)
     extra = {"notes": [], "sessions": sessions}
     nominal, mine = errors.get("nominal"), errors.get(ds)
     label = pooled["label"] if pooled else None
-    entries = list(ctx.config.validation)
+    entries = list(ctx.scope.validation)
 
     def submit(key, fn, *args):
         renderer.submit((ds, key), fn, *args, out_dir / FIGURES[key])
@@ -604,14 +597,14 @@ def dataset_figures(ctx, ds: str, models: list[dict], nominal_entry: dict | None
             extra["notes"].append(f"joint coverage not computed: {type(exc).__name__}: {exc}")
     # thesis Fig. 4.10 on a mocap validation set (a held-out one when there is one)
     if pooled is not None and pooled.get("model_yaml"):
-        mocap = [e for e in entries if all(P.session_kind(cat, s) != "sphere" for s in validation_sessions(ctx, e))]
-        held_out = [e for e in mocap if not set(validation_sessions(ctx, e)) & set(sessions)]
+        mocap = [e for e in entries if all(P.session_kind(cat, s) != "sphere" for s in ctx.scope.validation_sessions(e))]
+        held_out = [e for e in mocap if not set(ctx.scope.validation_sessions(e)) & set(sessions)]
         entry = (held_out or mocap or [None])[0]
         if entry is None:
             extra["notes"].append("no mocap validation set: no tool-path figure (thesis Fig. 4.10)")
         else:
             try:
-                paths = P.tool_paths(cat, validation_sessions(ctx, entry), pooled,
+                paths = P.tool_paths(cat, ctx.scope.validation_sessions(entry), pooled,
                                      nominal_entry or {"label": "nominal", "frame": "nominal"},
                                      caches.setdefault("nominal_paths", {}))
                 extra["notes"] += _check_paths(paths, mine, nominal, entry, label)
@@ -642,23 +635,30 @@ def _check_paths(paths: dict, mine, nominal, entry: str, label: str) -> list[str
 
 
 # --------------------------------------------------------------------------- the DAG task
-def write_reports(ctx, task, *records):
+STATS_COLUMNS = ["dataset", "model", "validation", "n", "mean", "std", "max", "rms"]
+
+
+def write_reports(run, task, *records):
     """The report task: summary.md, every dataset's report.md and figures, the summary table."""
+    from pipeline.tasks.scope import ReportEnv, Scope
+
+    ctx = ReportEnv(run.catalog, Scope.from_params(task.params))
     cat = ctx.catalog
     t0 = time.perf_counter()
     ok = [r["payload"] for r in records if r["status"] in ("ran", "cached")]
     failed = [r for r in records if r["status"] not in ("ran", "cached")]
-    order = {name: i for i, name in enumerate(ctx.config.datasets)}    # the config's order
+    order = {name: i for i, name in enumerate(task.params["order"])}    # the config's order
     ok.sort(key=lambda p: order.get(p["dataset"], len(order)))
     failed.sort(key=lambda r: order.get(_failed_name(r), len(order)))
-    stats = pd.DataFrame([row for p in ok for row in p.get("stats", [])])
+    stats = pd.DataFrame([row for p in ok for row in p.get("stats", [])], columns=STATS_COLUMNS)
     distances = pd.DataFrame([row for p in ok for row in p.get("distances", [])])
+    unavailable = {e: why for p in ok for e, why in (p.get("unavailable") or {}).items()}
     models = {p["dataset"]: p.get("models", []) for p in ok if p["dataset"] != "nominal"}
     nominal_entry = next(((p.get("models") or [None])[0] for p in ok if p["dataset"] == "nominal"), None)
     with P.Renderer() as renderer:        # its workers start while the data are read
         if not stats.empty:
             write_parquet(stats, cat.results_file("summary"), units={"mean": "m", "std": "m", "max": "m", "rms": "m"})
-        atomic_write_text(cat.summary_file(), summary_markdown(ctx, models, stats, failed))
+        atomic_write_text(cat.summary_file(), summary_markdown(ctx, models, stats, failed, unavailable))
         errors = {"nominal": P.read_errors(cat, "nominal")}
         caches: dict = {}
         extras = {}

@@ -1,6 +1,7 @@
-"""Per-session stage tasks (the imperative shell around the pure stage functions): each reads
-its inputs through the catalog, calls the maths, and writes one Parquet file under
-``processed/<session>/`` with units and source hashes in its metadata."""
+"""The session tasks' common part: read a session's ``session.yaml`` and its nominal robot, and
+the ingest task that turns the raw files (joint log, Motive export, static table) into Parquet
+under ``processed/<session>/`` with units and source hashes in the metadata. The mocap stages
+that follow are in :mod:`pipeline.tasks.mocap`."""
 from __future__ import annotations
 
 import os
@@ -12,7 +13,7 @@ import pandas as pd
 from pipeline.config import SessionFile, load_yaml
 from pipeline.errors import InputError
 from pipeline.io.parquet import file_hash, read_parquet, write_parquet
-from pipeline.io.models import load_model
+from pipeline.io.models import load_model, robot_files
 from pipeline.kinematics.model import RobotModel
 
 
@@ -25,14 +26,20 @@ def load_session(catalog, session: str) -> SessionFile:
     return load_yaml(SessionFile, path)
 
 
-def session_inputs(catalog, session: str, spec: SessionFile) -> list[Path]:
-    """Raw files of a session (hashed into the ingest task's fingerprint)."""
+def raw_files(catalog, session: str, spec: SessionFile) -> list[Path]:
+    """The session's own files: session.yaml and the raw files it names."""
     d = catalog.session_dir(session)
     files = [catalog.session_yaml(session)]
     for src in (spec.joints, spec.mocap, spec.table):
         if src is not None:
             files.append(d / src.file)
     return files
+
+
+def session_inputs(catalog, session: str, spec: SessionFile) -> list[Path]:
+    """Every file a session's tasks read (hashed into the ingest task's fingerprint): its own
+    files, and its robot config with the URDF that names."""
+    return raw_files(catalog, session, spec) + robot_files(spec.robot)
 
 
 def session_model(spec: SessionFile, robot_dir: Path | None = None) -> RobotModel:
@@ -72,12 +79,12 @@ def ingest(ctx, task, *_):
     spec = load_session(cat, session)
     model = session_model(spec)
     d = cat.session_dir(session)
-    sources = {os.path.relpath(p, cat.raw): file_hash(p) for p in session_inputs(cat, session, spec)}
+    sources = {os.path.relpath(p, cat.raw): file_hash(p) for p in raw_files(cat, session, spec)}
     info = {"session": session, "kind": spec.kind, "robot": spec.robot, "point": spec.point,
             "repetition": spec.repetition, "has_mocap": spec.mocap is not None,
             "tool": model.tool_points.tolist()}
     if spec.kind == "static":
-        poses = read_static(spec.table, d, model.joint_names)
+        poses = read_static(spec.table, d, model.joint_names, model=model)   # + limits, units
         k = poses.points.shape[1]
         df = pd.DataFrame(poses.q, columns=list(model.joint_names))
         for j in range(k):
@@ -87,7 +94,7 @@ def ingest(ctx, task, *_):
                       sources=sources, frame=spec.table.frame, session=session)
         info.update(n_samples=len(df), n_points=k, frame=spec.table.frame)
         return info
-    log = read_joints(spec.joints, d, model.joint_names)
+    log = read_joints(spec.joints, d, model.joint_names, model=model)      # + joint limits
     df = pd.DataFrame(log.q, columns=list(model.joint_names))
     if log.time is not None:
         df.insert(0, "time", log.time)
@@ -98,7 +105,7 @@ def ingest(ctx, task, *_):
         info.update(duration=float(log.time[-1] - log.time[0]),
                     rate=float((len(log.time) - 1) / (log.time[-1] - log.time[0])))
     if spec.mocap is not None:
-        take = read_mocap(spec.mocap, d)
+        take = read_mocap(spec.mocap, d, model=model)      # + Length Units vs the robot's size
         mdf, units = _mocap_frame(take)
         write_parquet(mdf, cat.stage_file(session, "mocap"), units=units, sources=sources,
                       session=session, metadata=take.metadata, warnings=list(take.warnings))

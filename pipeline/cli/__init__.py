@@ -1,5 +1,6 @@
-"""Thin click front end. Each command lives in the module that owns it and is imported lazily,
-so ``pipeline --help`` is instant and a broken optional module cannot break the others.
+"""The command line: thin click commands that parse arguments and call library functions. Each
+command lives in a module of this package (or of its app) and is imported lazily, so
+``pipeline --help`` is instant and a broken optional module cannot break the others.
 
 Exit codes: 0 success, 1 some work failed (others completed), 2 usage / input / config error.
 """
@@ -12,25 +13,25 @@ import click
 
 # name -> (module:attribute of a click.Command, one-line help shown by `pipeline --help`)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "all": ("pipeline.commands:all_command",
+    "all": ("pipeline.cli.robots:all_command",
             "What `make all` runs: every stage that exists, on the default recordings."),
-    "fk": ("pipeline.commands:fk_command",
+    "fk": ("pipeline.cli.robots:fk_command",
            "Forward kinematics of a robot at one configuration: print the tool pose."),
-    "robots": ("pipeline.commands:robots_command",
+    "robots": ("pipeline.cli.robots:robots_command",
                "Validate every robot config and export the nominal models (YAML + URDF)."),
-    "export": ("pipeline.commands:export_command",
+    "export": ("pipeline.cli.robots:export_command",
                "Export a robot config or model.yaml as model.yaml and model.urdf."),
-    "run": ("pipeline.run:run_command",
+    "run": ("pipeline.cli.run:run_command",
             "Run the calibration DAG (sessions → datasets → validations → reports), incrementally."),
-    "check": ("pipeline.check:check_command",
+    "check": ("pipeline.cli.check:check_command",
               "Check recordings (rates, visibility, sync, joint coverage) without identifying."),
-    "evaluate": ("pipeline.evaluate:evaluate_command",
+    "evaluate": ("pipeline.cli.evaluate:evaluate_command",
                  "Score any model.yaml on any session or dataset and print the error table."),
     "simulate": ("pipeline.simulate.cli:command",
                  "Generate realistic raw recordings (Motive CSV + joint logs) with ground truth."),
-    "dualbase": ("pipeline.dualbase:command",
+    "dualbase": ("pipeline.apps.dualbase.cli:command",
                  "Dual-robot base calibration from three-point wire-sensor measurements."),
-    "plan": ("pipeline.plan:command",
+    "plan": ("pipeline.apps.aubo.cli:command",
              "AUBO-i5 straight-line Cartesian planning vs OMPL RRTConnect."),
 }
 

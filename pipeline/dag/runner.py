@@ -1,13 +1,18 @@
-"""The task graph: sessions → datasets → validations → reports, declared as data and run on
-dask (DESIGN.md §2, §8, §9).
+"""The task runner: tasks declared as data (:mod:`pipeline.dag.graph`) run on dask with caching
+and failure isolation (DESIGN.md §2, §8, §9).
 
-Every task is a pure-ish function of its upstream results and its input files, identified by a
-**fingerprint**: the hash of the code version, the task's own config entry, the content of its
-input files and its upstream fingerprints. A task whose fingerprint matches the one recorded in
-``processed/_manifest/<task>.json`` (written only after all its outputs were renamed into
-place) and whose outputs exist is skipped. A task that fails is reported and its dependants are
-skipped; every other branch completes. A run killed at any moment leaves either a complete,
-recorded task or one without a manifest entry, which the next run redoes.
+Every task is a function of its config slice (``Task.params``), its input files and its upstream
+results, identified by a **fingerprint**: the hash of the code version, the task key, the slice,
+the content of its input files and its upstream fingerprints. A task is served from the cache
+only when the fingerprint recorded in ``processed/_manifest/<task>.json`` matches **and** every
+declared output is still the file that task wrote (size, and the sha256 when the modification
+time changed); else it reruns. The record is written only after all outputs were renamed into
+place, and removed before a task reruns, so a run killed at any moment leaves either a complete,
+recorded task or one the next run redoes. A task that fails has its declared outputs removed
+(no stale model next to a FAILED verdict) and its dependants skipped; every other branch
+completes. Tasks whose ``needs`` is a subset of their ``deps`` (validations, reports) receive
+the upstream *records* (status, error, payload) and decide themselves what a failed optional
+input means.
 """
 from __future__ import annotations
 
@@ -31,22 +36,25 @@ from pipeline.io.parquet import file_hash
 @dataclass
 class Task:
     key: str                                  # "session/rsa/ingest", "dataset/P1/identify", …
-    func: Callable                            # func(ctx, task, *upstream_payloads) -> payload dict
+    func: Callable                            # func(ctx, task, *upstream) -> payload dict
     deps: list[str] = field(default_factory=list)
     inputs: list[Path] = field(default_factory=list)   # files hashed into the fingerprint
-    params: dict = field(default_factory=dict)         # config entry hashed into the fingerprint
-    outputs: list[Path] = field(default_factory=list)  # must exist for a cache hit
+    params: dict = field(default_factory=dict)         # the config slice: the task's only config
+    outputs: list[Path] = field(default_factory=list)  # verified for a cache hit, removed on failure
     kind: str = "stage"                       # stage | dataset | validation | report
-    # report tasks run even when some upstream failed and receive the upstream *records*
-    # (status, error, payload) instead of the payloads
+    needs: list[str] | None = None            # deps that must succeed (None: all); with a subset,
+    # the function receives every upstream *record* instead of the payloads
+
+    @property
+    def tolerant(self) -> bool:
+        return self.needs is not None
 
 
 @dataclass(frozen=True)
 class Context:
-    """What every task may use: the catalog, the parsed pipeline config, run options."""
+    """What every task may use besides its own ``params``: the catalog and run options."""
 
     catalog: Catalog
-    config: object
     force: bool = False
     verbose: bool = True
 
@@ -79,37 +87,79 @@ def fingerprint(task: Task, upstream: list[dict]) -> str:
     return h.hexdigest()
 
 
+def output_record(path: Path) -> dict:
+    st = path.stat()
+    return {"path": str(path), "size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha256": file_hash(path)}
+
+
+def outputs_intact(recorded: list, outputs: list[Path]) -> bool:
+    """Every declared output exists and is the file the recorded run wrote: same size, and the
+    same sha256 when the modification time moved (cheap when nothing was touched)."""
+    by_path = {r.get("path"): r for r in recorded if isinstance(r, dict)}
+    for o in outputs:
+        o = Path(o)
+        r = by_path.get(str(o))
+        if r is None:               # not written by that run (a report's failed part): still absent?
+            if o.exists():
+                return False
+            continue
+        if not o.is_file():
+            return False
+        st = o.stat()
+        if st.st_size != r.get("size"):
+            return False
+        if st.st_mtime_ns != r.get("mtime_ns") and file_hash(o) != r.get("sha256"):
+            return False
+    return True
+
+
+def remove_outputs(task: Task) -> None:
+    """A failed task leaves none of its declared outputs behind (the previous run's would be
+    read as this run's result)."""
+    for o in task.outputs:
+        Path(o).unlink(missing_ok=True)
+
+
 def execute(ctx: Context, task: Task, *upstream: dict) -> dict:
     """Run one task with caching and failure isolation; returns a small result record."""
     t0 = time.perf_counter()
-    bad = [u["key"] for u in upstream if u["status"] in ("failed", "skipped")]
-    if task.kind == "report":      # reports are written from whatever succeeded
-        bad = []
+    needed = task.deps if task.needs is None else task.needs
+    bad = [u["key"] for u in upstream if u["key"] in needed and u["status"] in ("failed", "skipped")]
     if bad:
         why = "; ".join(f"{u['key']}: {u.get('error', '')}" for u in upstream
-                        if u["status"] == "failed")
+                        if u["key"] in bad and u["status"] == "failed")
+        if not why:     # skipped because of a failure further up: carry that error
+            why = "; ".join(str(u.get("error", "")) for u in upstream if u["key"] in bad)
+        mpath = _manifest_path(ctx, task.key)
+        mpath.unlink(missing_ok=True)
+        remove_outputs(task)
         return _report(ctx, {"key": task.key, "kind": task.kind, "status": "skipped",
                              "error": f"upstream failed: {', '.join(bad)}" + (f" ({why})" if why else ""),
                              "seconds": 0.0})
     fp = fingerprint(task, list(upstream))
     mpath = _manifest_path(ctx, task.key)
-    if not ctx.force and mpath.exists() and all(Path(o).exists() for o in task.outputs):
+    if not ctx.force and mpath.exists():
         try:
             rec = json.loads(mpath.read_text())
         except (OSError, json.JSONDecodeError):
             rec = {}
-        if rec.get("fingerprint") == fp:
+        if rec.get("fingerprint") == fp and outputs_intact(rec.get("outputs") or [], task.outputs):
             return _report(ctx, {"key": task.key, "kind": task.kind, "status": "cached", "fingerprint": fp,
                                  "payload": rec.get("payload", {}), "seconds": time.perf_counter() - t0})
-    if mpath.exists():
-        mpath.unlink()      # the outputs are about to change: never trust the old record
+    mpath.unlink(missing_ok=True)      # the outputs are about to change: never trust the old record
     try:
-        args = upstream if task.kind == "report" else [u.get("payload", {}) for u in upstream]
+        args = upstream if task.tolerant else [u.get("payload", {}) for u in upstream]
         payload = task.func(ctx, task, *args) or {}
+        missing = [str(o) for o in task.outputs if not Path(o).is_file()]
+        if missing and not task.tolerant:      # a report may leave out what failed upstream
+            raise RuntimeError(f"task did not write its declared outputs: {missing}")
+        outputs = [output_record(Path(o)) for o in task.outputs if Path(o).is_file()]
     except InputError as exc:
+        remove_outputs(task)
         return _report(ctx, {"key": task.key, "kind": task.kind, "status": "failed", "error": str(exc),
                              "seconds": time.perf_counter() - t0})
     except Exception as exc:  # noqa: BLE001 - one broken dataset must not stop the others
+        remove_outputs(task)
         tb = traceback.format_exc(limit=3)
         return _report(ctx, {"key": task.key, "kind": task.kind, "status": "failed",
                              "error": f"{type(exc).__name__}: {exc}", "traceback": tb,
@@ -117,7 +167,7 @@ def execute(ctx: Context, task: Task, *upstream: dict) -> dict:
     rec = {"key": task.key, "kind": task.kind, "status": "ran", "fingerprint": fp, "payload": payload,
            "seconds": time.perf_counter() - t0}
     atomic_write_text(mpath, json.dumps({"fingerprint": fp, "payload": payload, "code": code_version(),
-                                         "outputs": [str(o) for o in task.outputs]}, default=str, indent=1))
+                                         "outputs": outputs}, default=str, indent=1))
     return _report(ctx, rec)
 
 

@@ -24,7 +24,7 @@ from pipeline.stages import base as B
 from pipeline.stages import clean as CL
 from pipeline.stages import segment as SG
 from pipeline.stages import sync as SY
-from pipeline.stages.session import load_session, read_joints_table, session_model
+from pipeline.tasks.sessions import load_session, read_joints_table, session_model
 
 
 def _spec(ctx, task):
@@ -171,6 +171,10 @@ def segment(ctx, task, base_info):
         table["end_index"] = rows[np.maximum(table["end_index"].to_numpy() - 1, 0)]   # inclusive
         found = sorted(int(j) for j in table["joint"])
         missing = [model.joint_names[j] for j in range(model.n_joints) if j not in found]
+        if missing:                 # a C session exists to give every joint one segment
+            raise InputError(SG.shortfall(t[rows], q[rows], [j for j in range(model.n_joints) if j not in found],
+                                          model.joint_names), file=cat.session_yaml(session),
+                             expected="a circle session sweeping every joint alone (METHOD.md §3)")
         write_parquet(table, cat.stage_file(session, "segment"), units={"start_time": "s", "arc": "rad"},
                       session=session, missing=missing)
         return {"session": session, "segments": len(table), "missing_joints": missing}

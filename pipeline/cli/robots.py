@@ -1,8 +1,7 @@
-"""Small CLI commands over the kinematics core: ``fk``, ``robots``, ``export``, ``all``."""
+"""Robot commands over the kinematics core — ``fk``, ``robots``, ``export`` — and ``all`` (what
+``make all`` runs)."""
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import time
 from pathlib import Path
 
@@ -10,7 +9,7 @@ import click
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from pipeline import catalog
+from pipeline.catalog import Catalog
 from pipeline.errors import InputError
 
 
@@ -63,7 +62,7 @@ def export_robots(out: Path) -> list[str]:
     from pipeline.io.models import export_model, load_model
 
     lines = []
-    for path in catalog.robot_configs():
+    for path in Catalog.default().robot_configs():
         model = load_model(path)
         y, u = export_model(model, out / model.name, source={"from": str(path)})
         p0 = fk(model, np.zeros(model.n_joints))[0, :3, 3]
@@ -77,7 +76,7 @@ def export_robots(out: Path) -> list[str]:
               help="Output folder (default reports/robots/).")
 def robots_command(out):
     """Validate configs/robots/*.yaml and export each nominal model as model.yaml and model.urdf."""
-    out = out or catalog.reports_dir() / "robots"
+    out = out or Catalog.default().robot_reports_dir()
     for line in export_robots(out):
         click.echo(line)
 
@@ -99,27 +98,21 @@ def export_command(model_path, out, convention):
         click.echo(f"wrote {p}")
 
 
-# Stages `make all` runs, in order, once their modules exist: (label, module, callable name).
-PIPELINE_STEPS = [
-    ("simulate default recordings (raw/ empty)", "pipeline.simulate.cli", "simulate_default"),
-    ("run the pipeline DAG", "pipeline.run", "run_default"),
-]
-
-
 @click.command(name="all")
 def all_command():
-    """Everything `make all` does: robot models, then every pipeline stage that exists."""
+    """Everything `make all` does: robot models, the default recordings if raw/ is empty, the DAG."""
+    from pipeline.dag.run import run_pipeline
+    from pipeline.simulate.cli import simulate_default
+
     t0 = time.perf_counter()
+    cat = Catalog.default()
     click.echo("[1] robot models: validate configs/robots/*.yaml, export nominal models")
-    for line in export_robots(catalog.reports_dir() / "robots"):
+    for line in export_robots(cat.robot_reports_dir()):
         click.echo("    " + line)
-    for k, (label, module, func) in enumerate(PIPELINE_STEPS, start=2):
-        step = None
-        if importlib.util.find_spec(module) is not None:
-            step = getattr(importlib.import_module(module), func, None)
-        if step is None:
-            click.echo(f"[{k}] {label}: not available yet ({module}.{func}) - skipped")
-            continue
-        click.echo(f"[{k}] {label}")
-        step()
-    click.echo(f"done in {time.perf_counter() - t0:.1f} s; outputs under {catalog.reports_dir()}/")
+    click.echo("[2] simulate default recordings (raw/ empty)")
+    simulate_default()
+    click.echo("[3] run the pipeline DAG")
+    code = run_pipeline()
+    click.echo(f"done in {time.perf_counter() - t0:.1f} s; outputs under {cat.reports}/")
+    if code:
+        raise SystemExit(code)

@@ -1,0 +1,29 @@
+"""``pipeline run``: the calibration DAG (:func:`pipeline.dag.run.run_pipeline`)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+@click.command(name="run")
+@click.option("--config", type=click.Path(path_type=Path), default=None, help="Pipeline config (default configs/pipeline.yaml).")
+@click.option("--raw", type=click.Path(path_type=Path), default=None, help="Raw sessions folder (default raw/).")
+@click.option("--processed", type=click.Path(path_type=Path), default=None, help="Stage outputs (default processed/).")
+@click.option("--reports", type=click.Path(path_type=Path), default=None, help="Reports (default reports/).")
+@click.option("--scheduler", default="threads", show_default=True,
+              help="sync | threads | processes | local-cluster | tcp://host:port of a running dask scheduler.")
+@click.option("--workers", type=int, default=None, help="Worker count for threads/processes/local-cluster.")
+@click.option("--only", default=None, help="Run only what one dataset or session needs.")
+@click.option("--force", is_flag=True, help="Ignore the cache and rerun every task.")
+@click.option("--wait", is_flag=True, help="Wait for another run on the same processed folder instead of exit 2.")
+@click.option("--allow-untrusted", is_flag=True, help="Exit 0 even when a dataset's pooled model is untrusted.")
+@click.option("--quiet", is_flag=True, help="No per-task progress lines.")
+def run_command(config, raw, processed, reports, scheduler, workers, only, force, wait, allow_untrusted, quiet):
+    """Run the calibration pipeline DAG; unchanged tasks are skipped (exit 1 if any dataset failed
+    or a pooled model is untrusted)."""
+    from pipeline.dag.run import run_pipeline
+
+    code = run_pipeline(config, raw, processed, reports, scheduler, workers, only, force, not quiet,
+                        wait=wait, allow_untrusted=allow_untrusted)
+    raise SystemExit(code)

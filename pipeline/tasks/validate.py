@@ -1,0 +1,177 @@
+"""The validate task: every model of a dataset (or the nominal) on every validation set
+(METHOD.md §6). Per set and model: the error statistics, the per-sample errors with the
+predicted and target points (what the reports and the Rerun recording draw — they never
+recompute them), and, on closed-chain sets with known distances, each model's distance between
+its socket centres. A validation set whose sessions failed upstream is reported as unavailable;
+the other sets and the models are not affected (DESIGN.md §9)."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from pipeline.errors import InputError
+from pipeline.identify import validation as V
+from pipeline.io.models import load_model
+from pipeline.io.parquet import write_parquet
+from pipeline.kinematics.model import RobotModel
+from pipeline.tasks import data as D
+from pipeline.tasks.records import NOMINAL, ModelRecord, records
+from pipeline.tasks.scope import Scope
+from pipeline.tasks.sessions import load_session, read_joints_table, read_static_table, session_model
+
+ERROR_UNITS = {"error": "m", "px": "m", "py": "m", "pz": "m", "tx": "m", "ty": "m", "tz": "m"}
+
+
+def outputs(catalog, name: str) -> list:
+    return [catalog.results_file(f"{name}_validation"), catalog.results_file(f"{name}_errors")]
+
+
+def _with_session_tool(model: RobotModel, session_tool: np.ndarray, tool_nominal) -> tuple[RobotModel, bool]:
+    """The model's identified tool points when they calibrate the tool this session used (same
+    nominal tool); else the session's nominal tool points and ``True`` (another tool: marker
+    body vs ball — its offset is unknown to the model and is fitted on mocap data)."""
+    if tool_nominal is not None:
+        nominal = np.asarray(tool_nominal, float)
+        # one session tool point stands for every measured point (as the identification reads it)
+        same = np.resize(session_tool, nominal.shape) if len(session_tool) == 1 and nominal.ndim == 2 else session_tool
+        if nominal.shape == same.shape and np.allclose(nominal, same, atol=1e-9):
+            return model, False
+    return model.with_tool_points(session_tool), True
+
+
+def _align(mode: str, auto: bool) -> bool:
+    return {"never": False, "always": True}.get(mode, auto)
+
+
+def validation_points(catalog, model: RobotModel, session: str, model_frame: str, tool_nominal=None,
+                      align: str = "auto") -> dict:
+    """What a validation compares on one session: ``q`` ``(N, n)``, ``predicted`` and
+    ``target`` ``(N, k, 3)`` and the ``model`` that predicted them.
+
+    Sphere sessions: the target is the socket centre, the mean of the predictions. Mocap and
+    static sessions: the measured points, predicted by the model validation scores —
+    ``align``: ``auto`` re-registers the model's base to the data (6 dof rigid fit) when the
+    data's frame is not the model's (a closed-chain model on mocap data, or a ``frame: world``
+    table); ``never`` uses the model's own ``T_world_base`` (held-out data in the training
+    world frame); ``always`` re-registers. A model calibrated with another tool also gets this
+    session's tool offset fitted (3 per point): the score is the robot's."""
+    spec = load_session(catalog, session)
+    tool = session_model(spec).tool_points
+    m, other_tool = _with_session_tool(model, tool, tool_nominal)
+    if spec.kind == "sphere":
+        _, q = read_joints_table(catalog, session)
+        m = m.with_tool_points(m.tool_points[:1])
+        pred = V.predicted_points(m, q)
+        return {"q": q, "predicted": pred, "target": np.broadcast_to(pred.mean(axis=0), pred.shape), "model": m}
+    if spec.kind == "static":
+        q, pts, frame = read_static_table(catalog, session)
+        if m.n_tool_points == 1 < pts.shape[1]:             # one tool point for every measured point
+            m = m.with_tool_points(np.resize(m.tool_points, (pts.shape[1], 3)))
+        if m.n_tool_points != pts.shape[1]:
+            raise InputError(f"session has {pts.shape[1]} measured points but {m.n_tool_points} tool points",
+                             file=catalog.session_yaml(session), key="tool",
+                             expected="one tool point per measured point")
+        auto = frame == "world" or model_frame != frame
+    else:
+        q, pts = D.mocap_static_windows(catalog, [session])
+        auto = model_frame != "base"
+    meas = np.asarray(pts, float).reshape(len(q), -1, 3)
+    m = V.scored_model(m, q, meas, align=_align(align, auto), fit_tool=other_tool)
+    return {"q": q, "predicted": V.predicted_points(m, q), "target": meas, "model": m}
+
+
+def evaluate_on_session(catalog, model: RobotModel, session: str, model_frame: str,
+                        tool_nominal=None, align: str = "auto") -> np.ndarray:
+    """Per-sample position errors (m) of ``model`` on one recorded session
+    (‖predicted − target‖ of :func:`validation_points`)."""
+    g = validation_points(catalog, model, session, model_frame, tool_nominal, align)
+    return np.linalg.norm(g["predicted"] - g["target"], axis=-1).ravel()
+
+
+def evaluate_on_session(catalog, model: RobotModel, session: str, record: ModelRecord) -> np.ndarray:
+    """Per-sample position errors (m) of ``model`` on one recorded session
+    (‖predicted − target‖ of :func:`validation_points`)."""
+    g = validation_points(catalog, model, session, record.frame, record.tool_nominal, record.align)
+    return np.linalg.norm(g["predicted"] - g["target"], axis=-1).ravel()
+
+
+def _entry_distances(catalog, scope: Scope, entry: str):
+    """``(socket names, distance triples)`` of a validation entry that is a closed-chain dataset
+    with known distances; ``None`` otherwise."""
+    from pipeline.tasks.methods import METHODS
+
+    view = scope.datasets.get(entry)
+    if view is None or not METHODS[view.method].closed_chain or not view.distances:
+        return None
+    names = tuple(dict.fromkeys(load_session(catalog, s).point for s in view.sessions))   # sphere_data's order
+    return list(names), D.known_distances(catalog, entry, view.distances, names)
+
+
+def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str], known, samples, dist_rows):
+    errs, balls, points = [], [], []
+    for s in sessions:
+        spec = load_session(catalog, s)
+        model = load_model(rec.model_yaml) if rec.model_yaml else session_model(spec)
+        g = validation_points(catalog, model, s, rec.frame, rec.tool_nominal, rec.align or "auto")
+        pred, target = g["predicted"].reshape(-1, 3), np.asarray(g["target"]).reshape(-1, 3)
+        e = np.linalg.norm(pred - target, axis=-1)
+        errs.append(e)
+        samples.append(pd.DataFrame({"dataset": name, "model": rec.label, "validation": entry, "session": s,
+                                     "sample": np.arange(len(e)), "error": e,
+                                     "px": pred[:, 0], "py": pred[:, 1], "pz": pred[:, 2],
+                                     "tx": target[:, 0], "ty": target[:, 1], "tz": target[:, 2]}))
+        if known:
+            balls.append(g["predicted"][:, 0])
+            points += [spec.point] * len(g["predicted"])
+    if known:
+        names, pairs = known
+        socket = np.array([names.index(p) for p in points])
+        for d in V.distance_errors(V.socket_centres(np.vstack(balls), socket), pairs):
+            dist_rows.append({"dataset": name, "model": rec.label, "validation": entry,
+                              "point_a": names[d["a"]], "point_b": names[d["b"]],
+                              **{k: d[k] for k in ("known", "predicted", "error")}})
+    return {"dataset": name, "model": rec.label, "validation": entry, **V.error_stats(np.concatenate(errs))}
+
+
+def validate(ctx, task, *upstream):
+    """Every model of this dataset (or the nominal) on every available validation set.
+    ``upstream``: the records of the identify task (absent for the nominal) and of the
+    validation sessions' last stages."""
+    cat = ctx.catalog
+    name = task.params["dataset"]
+    scope = Scope.from_params(task.params)
+    if name == "nominal":
+        # the nominal DH base is not known in the marker base frame (offset b, joint-1 axis):
+        # it is scored after the best rigid registration of its base on each mocap set
+        models = [NOMINAL]
+    else:
+        ident = next(u for u in upstream if u["key"].startswith(f"dataset/{name}/"))
+        models = records(ident["payload"]["models"])
+    failed_sessions = {u["key"].split("/")[1]: u.get("error", "") for u in upstream
+                       if u["key"].startswith("session/") and u["status"] in ("failed", "skipped")}
+    unavailable = {}
+    rows, samples, dist_rows = [], [], []
+    for entry in scope.validation:
+        sessions = scope.validation_sessions(entry)
+        broken = [s for s in sessions if s in failed_sessions]
+        if broken:
+            unavailable[entry] = f"session '{broken[0]}' failed: {failed_sessions[broken[0]]}"
+            continue
+        known = _entry_distances(cat, scope, entry)
+        for rec in models:
+            rows.append(_score(cat, name, rec, entry, sessions, known, samples, dist_rows))
+    dist_file = cat.results_file(f"{name}_distances")
+    if dist_rows:
+        write_parquet(pd.DataFrame(dist_rows), dist_file, units={"known": "m", "predicted": "m", "error": "m"},
+                      dataset=name)
+    else:
+        dist_file.unlink(missing_ok=True)
+    columns = ["dataset", "model", "validation", "session", "sample", "error", "px", "py", "pz", "tx", "ty", "tz"]
+    write_parquet(pd.concat(samples, ignore_index=True) if samples else pd.DataFrame(columns=columns),
+                  cat.results_file(f"{name}_errors"), units=ERROR_UNITS, dataset=name)
+    stats_cols = ["dataset", "model", "validation", "n", "mean", "std", "max", "rms"]
+    write_parquet(pd.DataFrame(rows) if rows else pd.DataFrame(columns=stats_cols),
+                  cat.results_file(f"{name}_validation"),
+                  units={"mean": "m", "std": "m", "max": "m", "rms": "m"}, dataset=name)
+    return {"dataset": name, "stats": rows, "models": [m.to_dict() for m in models], "distances": dist_rows,
+            "unavailable": unavailable}
