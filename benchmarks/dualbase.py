@@ -14,13 +14,16 @@ from _common import ROOT  # noqa: F401  (puts the repository first on sys.path)
 
 import numpy as np
 
-from pipeline import dualbase as db
+from pipeline.apps.dualbase.calibration import calibrate
+from pipeline.apps.dualbase.frames import POINTS, nominal_points, repeatability
+from pipeline.apps.dualbase.multilateration import MM, FitSettings
+from pipeline.apps.dualbase.synthetic import synthetic_table
 from pipeline.geometry import make_transform, rodrigues, transform_points
 from pipeline.io.files import atomic_write_text
 
 NOISE_MM = (0.0, 0.05, 0.1, 0.2, 0.5)
 TRIALS = 20
-NOMINAL = db.nominal_points(0.45, 0.15, 0.30)
+NOMINAL = nominal_points(0.45, 0.15, 0.30)
 OUT = ROOT / "reports" / "benchmarks" / "dualbase.json"
 
 
@@ -35,22 +38,22 @@ def truth(rng):
 
 def trial(rng, noise_mm):
     bases, T_B2_B1 = truth(rng)
-    tab = db.synthetic_table(bases, NOMINAL, rng, length_noise=noise_mm * db.MM)
-    settings = db.FitSettings(noise=max(noise_mm, 0.01) * db.MM)
+    tab = synthetic_table(bases, NOMINAL, rng, length_noise=noise_mm * MM)
+    settings = FitSettings(noise=max(noise_mm, 0.01) * MM)
     t0 = time.perf_counter()
-    res = db.calibrate(tab, ["B1", "B2"], NOMINAL, settings)
+    res = calibrate(tab, ["B1", "B2"], NOMINAL, settings)
     seconds = time.perf_counter() - t0
     point_err = [np.linalg.norm(res.point(r, p).fit.point - transform_points(bases[r], NOMINAL[k]))
-                 for r in bases for k, p in enumerate(db.POINTS)]
-    g = [db.repeatability(res.frame(r, "G"), bases[r]) for r in bases]
-    b = db.repeatability(res.frame("B2", "B1"), T_B2_B1)
+                 for r in bases for k, p in enumerate(POINTS)]
+    g = [repeatability(res.frame(r, "G"), bases[r]) for r in bases]
+    b = repeatability(res.frame("B2", "B1"), T_B2_B1)
     rep = res.repeatability.set_index("item").loc["T_B2_B1"]
     gross = sum(int(f.fit.gross.sum()) for f in res.fits)
-    return dict(point=np.sqrt(np.mean(np.square(point_err))) / db.MM,
-                G_pos=np.sqrt(np.mean([d[0] ** 2 for d in g])) / db.MM,
+    return dict(point=np.sqrt(np.mean(np.square(point_err))) / MM,
+                G_pos=np.sqrt(np.mean([d[0] ** 2 for d in g])) / MM,
                 G_ang=np.degrees(np.sqrt(np.mean([d[1] ** 2 for d in g]))),
-                B_pos=b[0] / db.MM, B_ang=np.degrees(b[1]),
-                rep_pos=rep["delta_p"] / db.MM, rep_ang=np.degrees(rep["delta_a"]),
+                B_pos=b[0] / MM, B_ang=np.degrees(b[1]),
+                rep_pos=rep["delta_p"] / MM, rep_ang=np.degrees(rep["delta_a"]),
                 false_gross=gross, seconds=seconds)
 
 

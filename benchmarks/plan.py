@@ -8,10 +8,12 @@ import time
 
 import numpy as np
 
-from pipeline.kinematics import fk
+from pipeline.apps.aubo.report import METRIC_ROWS, format_value
+from pipeline.apps.aubo.run import run_plan
+from pipeline.geometry import wrap_angle
 from pipeline.io.models import load_model
-from pipeline.kinematics.ik_aubo import ik, wrap_angle
-from pipeline.plan import METRIC_ROWS, format_value, run_plan
+from pipeline.kinematics import fk
+from pipeline.kinematics.ik_aubo import ik
 
 N_POSES = 10_000
 SEEDS = 10

@@ -1,4 +1,4 @@
-"""Dual-robot base calibration (pipeline/dualbase.py, METHOD.md §7)."""
+"""Dual-robot base calibration (pipeline/apps/dualbase/, METHOD.md §7)."""
 from __future__ import annotations
 
 import importlib.util
@@ -10,15 +10,27 @@ import pytest
 from click.testing import CliRunner
 from hypothesis import assume, given, settings, strategies as st
 
-from pipeline import dualbase as db
+from pipeline.apps.dualbase.calibration import calibrate
+from pipeline.apps.dualbase.cli import command
+from pipeline.apps.dualbase.config import load_config
+from pipeline.apps.dualbase.frames import (POINTS, average_rotation, frame_from_points,
+                                           frame_G_in_base, nominal_points, relative_transform,
+                                           repeatability, tool_frame)
+from pipeline.apps.dualbase.multilateration import (DegenerateGeometry, FitSettings,
+                                                    _least_squares, multilaterate,
+                                                    multilaterate_linear)
+from pipeline.apps.dualbase.results import MATRIX_COLUMNS
+from pipeline.apps.dualbase.run import run
+from pipeline.apps.dualbase.synthetic import synthetic_table
 from pipeline.errors import InputError
-from pipeline.geometry import make_transform, rodrigues, transform_points
+from pipeline.geometry import (euler_zyx, make_transform, rodrigues, rotation_zyx, transform_points,
+                               unit, wrap_angle)
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "configs" / "examples" / "dualbase"
 MM = 1e-3
 SIGMA = 0.1 * MM
-NOMINAL = db.nominal_points(0.45, 0.15, 0.30)
+NOMINAL = nominal_points(0.45, 0.15, 0.30)
 seeds = st.integers(0, 2**32 - 1)
 
 
@@ -69,8 +81,8 @@ def test_noise_free_lengths_give_the_point_exactly(seed):
     # random draws of 4 teach points can be nearly coplanar (seen: 0.9 mm out of plane over
     # 0.5 m); the mirror-ambiguity check then rightly refuses them — this test is about the rest
     assume(s[2] > 0.02 * s[0])
-    np.testing.assert_allclose(db.multilaterate_linear(t, L), p, atol=1e-9)
-    fit = db.multilaterate(t, L)
+    np.testing.assert_allclose(multilaterate_linear(t, L), p, atol=1e-9)
+    fit = multilaterate(t, L)
     np.testing.assert_allclose(fit.point, p, atol=1e-12)
     assert not fit.gross.any() and fit.rms < 1e-12
 
@@ -83,8 +95,8 @@ def test_estimate_and_covariance_agree_with_the_noise():
     chi2, var_ratio, err = [], [], []
     for _ in range(100):
         p, t, _, L = one_point(rng)
-        fit = db.multilaterate(t, L)
-        J = db.unit(p - t)
+        fit = multilaterate(t, L)
+        J = unit(p - t)
         cov_true = SIGMA ** 2 * np.linalg.inv(J.T @ J)
         e = fit.point - p
         chi2.append(e @ np.linalg.solve(cov_true, e))
@@ -102,30 +114,30 @@ def test_estimate_and_covariance_agree_with_the_noise():
 def test_two_gross_errors_are_flagged_and_do_not_move_the_point(seed):
     rng = np.random.default_rng(100 + seed)
     p, t, _, L = one_point(rng)
-    clean = db.multilaterate(t, L)
+    clean = multilaterate(t, L)
     bad = L.copy()
     bad[[3, 9]] += [5.0 * MM, -3.0 * MM]
-    fit = db.multilaterate(t, bad)
+    fit = multilaterate(t, bad)
     assert list(np.flatnonzero(fit.gross)) == [3, 9]
     assert fit.n_used == 12
     # the final estimate is the plain least-squares fit of the other 12 teach points …
     keep = np.setdiff1d(np.arange(14), [3, 9])
-    np.testing.assert_allclose(fit.point, db.multilaterate(t[keep], L[keep]).point, atol=1e-10)
+    np.testing.assert_allclose(fit.point, multilaterate(t[keep], L[keep]).point, atol=1e-10)
     # … so it moves from the clean estimate only by what dropping two good rows does (3σ of
     # that change), less than the estimate's own 1σ noise; a non-robust fit moves > 5× more
-    J = db.unit(p - t)
+    J = unit(p - t)
     var14 = np.trace(SIGMA ** 2 * np.linalg.inv(J.T @ J))
     var12 = np.trace(SIGMA ** 2 * np.linalg.inv(J[keep].T @ J[keep]))
     shift = np.linalg.norm(fit.point - clean.point)
     assert shift < 3 * np.sqrt(var12 - var14) and shift < np.sqrt(var14)
-    plain = db._least_squares(clean.point, t, bad).x
+    plain = _least_squares(clean.point, t, bad).x
     assert np.linalg.norm(plain - clean.point) > 5 * np.sqrt(var14)
     np.testing.assert_allclose(fit.residuals[[3, 9]] / MM, [-5, 3], atol=0.5)
 
 
 def test_clean_data_has_no_false_gross_errors():
     rng = np.random.default_rng(3)
-    flagged = sum(db.multilaterate(t, L).gross.sum() for _, t, _, L in
+    flagged = sum(multilaterate(t, L).gross.sum() for _, t, _, L in
                   (one_point(rng, sigma=0.15 * MM) for _ in range(40)))
     assert flagged == 0
 
@@ -135,16 +147,16 @@ def test_coplanar_teach_points_are_rejected():
     p, t, _, _ = one_point(rng)
     t[:, 2] = 0.3                                # all taught at the same height
     L = np.linalg.norm(t - p, axis=1)
-    with pytest.raises(db.DegenerateGeometry, match="coplanar") as exc:
-        db.multilaterate(t, L)
+    with pytest.raises(DegenerateGeometry, match="coplanar") as exc:
+        multilaterate(t, L)
     assert "mirror" in str(exc.value)
 
 
 def test_too_few_teach_points_are_rejected():
     rng = np.random.default_rng(2)
     p, t, L, _ = one_point(rng, n=3)
-    with pytest.raises(db.DegenerateGeometry, match="at least 4"):
-        db.multilaterate(t, L)
+    with pytest.raises(DegenerateGeometry, match="at least 4"):
+        multilaterate(t, L)
 
 
 def test_nearly_coplanar_teach_points_are_mirror_ambiguous():
@@ -152,13 +164,13 @@ def test_nearly_coplanar_teach_points_are_mirror_ambiguous():
     p, t, _, _ = one_point(rng)
     t[:, 2] = 0.3 + rng.normal(size=len(t)) * 0.05 * MM  # 0.05 mm out of plane
     L = np.linalg.norm(t - p, axis=1) + rng.normal(size=len(t)) * 0.05 * MM
-    with pytest.raises(db.DegenerateGeometry, match="mirror ambiguity"):
-        db.multilaterate(t, L, db.FitSettings(coplanar_tol=1e-6))
+    with pytest.raises(DegenerateGeometry, match="mirror ambiguity"):
+        multilaterate(t, L, FitSettings(coplanar_tol=1e-6))
 
 
 # ------------------------------------------------------------------ frames [3.12, 3.14, 3.15]
 def test_frame_of_nominal_points_is_G():
-    np.testing.assert_allclose(db.frame_from_points(*NOMINAL), np.eye(4), atol=1e-15)
+    np.testing.assert_allclose(frame_from_points(*NOMINAL), np.eye(4), atol=1e-15)
 
 
 @settings(max_examples=40, deadline=None)
@@ -166,14 +178,14 @@ def test_frame_of_nominal_points_is_G():
 def test_G_in_base_recovers_any_rigid_pose(seed, geometry):
     rng = np.random.default_rng(seed)
     T_B_G = make_transform(random_rotation(rng), rng.normal(size=3))
-    nominal = db.nominal_points(*geometry)
-    T = db.frame_G_in_base(transform_points(T_B_G, nominal), nominal)
+    nominal = nominal_points(*geometry)
+    T = frame_G_in_base(transform_points(T_B_G, nominal), nominal)
     np.testing.assert_allclose(T, T_B_G, atol=1e-12)
 
 
 def test_origin_is_the_foot_of_the_perpendicular_from_p3():
     p1, p2, p3 = np.array([0, 0, 2.0]), np.array([0, 0, 1.0]), np.array([1.0, 0, 0.4])
-    T = db.frame_from_points(p1, p2, p3)
+    T = frame_from_points(p1, p2, p3)
     np.testing.assert_allclose(T[:3, 3], [0, 0, 0.4])
     np.testing.assert_allclose(T[:3, :3], np.eye(3), atol=1e-15)
 
@@ -181,7 +193,7 @@ def test_origin_is_the_foot_of_the_perpendicular_from_p3():
 def test_robot_to_robot_transform_maps_B1_to_B2():
     rng = np.random.default_rng(5)
     (bases, T_B2_B1) = truth_bases(rng)
-    T = db.relative_transform(bases["B2"], bases["B1"])     # H_{B2}^{B1} [3.12]
+    T = relative_transform(bases["B2"], bases["B1"])     # H_{B2}^{B1} [3.12]
     np.testing.assert_allclose(T, T_B2_B1, atol=1e-12)
     p_B1 = np.array([0.3, 0.2, 0.1])                         # a point given in B1 …
     np.testing.assert_allclose(transform_points(T, p_B1),     # … expressed in B2
@@ -193,21 +205,31 @@ def test_robot_to_robot_transform_maps_B1_to_B2():
 @settings(max_examples=50, deadline=None)
 @given(st.floats(-np.pi, np.pi), st.floats(-1.5, 1.5), st.floats(-np.pi, np.pi))
 def test_zyx_euler_round_trip(a, b, c):
-    R = db.rotation_zyx([a, b, c])
+    R = rotation_zyx([a, b, c])
     np.testing.assert_allclose(R, rodrigues([0, 0, 1], a) @ rodrigues([0, 1, 0], b)
                                @ rodrigues([1, 0, 0], c), atol=1e-12)
-    np.testing.assert_allclose(db.wrap_angle(db.euler_zyx(R) - [a, b, c]), 0, atol=1e-9)
+    np.testing.assert_allclose(wrap_angle(euler_zyx(R) - [a, b, c]), 0, atol=1e-9)
 
 
-def test_wrap_angle_range():
-    np.testing.assert_allclose(db.wrap_angle([np.pi, -np.pi, 3 * np.pi, 0.5 - 2 * np.pi]),
-                               [np.pi, np.pi, np.pi, 0.5])
+def test_zyx_euler_matches_the_closed_form_of_4_8_to_4_10():
+    """``Rotation.as_euler("ZYX")`` gives the angles of [4.8–4.10]: α = atan2(n21, n11),
+    β = asin(−n31), γ = atan2(n32, n33), on stacks too (away from β = ±90°)."""
+    rng = np.random.default_rng(21)
+    R = np.stack([random_rotation(rng) for _ in range(200)])
+    R = R[np.abs(R[:, 2, 0]) < 0.999]                     # gimbal lock: α, γ not separable
+    closed = np.stack([np.arctan2(R[:, 1, 0], R[:, 0, 0]), np.arcsin(-R[:, 2, 0]),
+                       np.arctan2(R[:, 2, 1], R[:, 2, 2])], axis=-1)
+    np.testing.assert_allclose(euler_zyx(R), closed, atol=1e-12)
+    k = len(R) // 2 * 2                                   # (…, 3, 3) stacks keep their shape
+    np.testing.assert_allclose(euler_zyx(R[:k].reshape(-1, 2, 3, 3)),
+                               closed[:k].reshape(-1, 2, 3), atol=1e-12)
+    np.testing.assert_allclose(rotation_zyx(closed), R, atol=1e-12)
 
 
 def test_repeatability_of_known_offsets():
-    T1 = make_transform(db.rotation_zyx([np.pi - 0.001, 0.01, 0.0]), [1.0, 2.0, 3.0])
-    T2 = make_transform(db.rotation_zyx([-np.pi + 0.002, 0.01, -0.004]), [1.0, 2.003, 3.004])
-    dp, da = db.repeatability(T1, T2)
+    T1 = make_transform(rotation_zyx([np.pi - 0.001, 0.01, 0.0]), [1.0, 2.0, 3.0])
+    T2 = make_transform(rotation_zyx([-np.pi + 0.002, 0.01, -0.004]), [1.0, 2.003, 3.004])
+    dp, da = repeatability(T1, T2)
     assert dp == pytest.approx(0.005, abs=1e-12)
     assert da == pytest.approx(0.005, abs=1e-9)      # ‖(0.003, 0, 0.004)‖ across ±π
 
@@ -218,12 +240,22 @@ def test_tool_frame_recovers_truth_and_reports_the_noise():
     T_E_T = make_transform(random_rotation(rng, 0.01), [0.001, -0.002, 0.15])
     T_B_E = make_transform(np.stack([random_rotation(rng) for _ in range(8)]),
                            rng.uniform(-1, 1, (8, 3)))
-    exact = db.tool_frame(T_B_E @ T_E_T, T_B_E)
+    exact = tool_frame(T_B_E @ T_E_T, T_B_E)
     np.testing.assert_allclose(exact.T_E_T, T_E_T, atol=1e-12)
-    assert exact.position_rms < 1e-12 and exact.angle_rms < 1e-6
+    assert exact.position_rms < 1e-12 and exact.angle_rms < 1e-12
+    # poses turned by ±θ about one tool axis: the mean is the truth, each residual is θ
+    theta, turn = 0.003, np.eye(4)
+    turned = []
+    for sign in (1, -1, 1, -1, 1, -1, 1, -1):
+        turn[:3, :3] = rodrigues([0.3, -0.5, 0.8], sign * theta)
+        turned.append(T_E_T @ turn)
+    tf = tool_frame(T_B_E @ np.stack(turned), T_B_E)
+    np.testing.assert_allclose(tf.T_E_T, T_E_T, atol=1e-12)
+    np.testing.assert_allclose(tf.angle_residuals, theta, rtol=1e-9)
+    assert tf.position_rms < 1e-12
     noisy = T_B_E @ T_E_T
     noisy[:, :3, 3] += rng.normal(size=(8, 3)) * 0.05 * MM
-    tf = db.tool_frame(noisy, T_B_E)
+    tf = tool_frame(noisy, T_B_E)
     assert np.linalg.norm(tf.T_E_T[:3, 3] - T_E_T[:3, 3]) < 3 * 0.05 * MM
     assert 0.5 * 0.05 * MM < tf.position_rms < 2.5 * 0.05 * MM
 
@@ -232,26 +264,26 @@ def test_average_rotation_projects_onto_SO3():
     rng = np.random.default_rng(8)
     R0 = random_rotation(rng)
     Rs = np.stack([R0 @ random_rotation(rng, 1e-3) for _ in range(50)])
-    R = db.average_rotation(Rs)
+    R = average_rotation(Rs)
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
     assert np.linalg.det(R) == pytest.approx(1.0)
     assert np.degrees(np.arccos((np.trace(R0.T @ R) - 1) / 2)) < 0.01
     half_turns = np.stack([np.diag(d) for d in ([1, -1, -1], [-1, 1, -1], [-1, -1, 1])])
-    assert np.linalg.det(db.average_rotation(half_turns)) == pytest.approx(1.0)  # sum: −I
+    assert np.linalg.det(average_rotation(half_turns)) == pytest.approx(1.0)  # sum: −I
 
 
 # ------------------------------------------------------------------ whole calibration
 def test_synthetic_dual_robot_truth_is_recovered_within_the_noise():
     rng = np.random.default_rng(11)
     bases, T_B2_B1 = truth_bases(rng)
-    tab = db.synthetic_table(bases, NOMINAL, rng, length_noise=SIGMA)
-    res = db.calibrate(tab, ["B1", "B2"], NOMINAL)
+    tab = synthetic_table(bases, NOMINAL, rng, length_noise=SIGMA)
+    res = calibrate(tab, ["B1", "B2"], NOMINAL)
     worst = 0.0                                               # largest point 1σ (m)
     for robot, T in bases.items():
-        for k, point in enumerate(db.POINTS):
+        for k, point in enumerate(POINTS):
             f = res.point(robot, point)
             p = transform_points(T, NOMINAL[k])
-            J = db.unit(p - tab[["x", "y", "z"]].to_numpy()[f.rows])
+            J = unit(p - tab[["x", "y", "z"]].to_numpy()[f.rows])
             cov = SIGMA ** 2 * np.linalg.inv(J.T @ J)          # at the truth, known σ
             e = f.fit.point - p
             assert e @ np.linalg.solve(cov, e) < 16           # χ²(3) < 16: p ≈ 1e-3
@@ -259,9 +291,9 @@ def test_synthetic_dual_robot_truth_is_recovered_within_the_noise():
             worst = max(worst, np.sqrt(np.linalg.eigvalsh(cov)[-1]))
         # {G} from three points ≥ 0.3 m apart, each within 4σ: origin within ~2 × 4σ, axes
         # within 2 × 4σ / 0.3 m
-        dp, da = db.repeatability(res.frame(robot, "G"), T)
+        dp, da = repeatability(res.frame(robot, "G"), T)
         assert dp < 8 * worst and da < 8 * worst / 0.3
-    dp, da = db.repeatability(res.frame("B2", "B1"), T_B2_B1)
+    dp, da = repeatability(res.frame("B2", "B1"), T_B2_B1)
     assert da < np.sqrt(2) * 8 * worst / 0.3                  # two independent {G} estimates
     assert dp < 1.7 * da + np.sqrt(2) * 8 * worst            # base origins ~1.6 m from {G}
     np.testing.assert_allclose(res.frame("B1", "B2"), np.linalg.inv(res.frame("B2", "B1")),
@@ -274,16 +306,16 @@ def test_noise_free_table_in_mm_is_exact(tmp_path):
     """Millimetres in the table, metres inside, millimetres out: no scale slips."""
     rng = np.random.default_rng(12)
     bases, _ = truth_bases(rng)
-    tab = db.synthetic_table(bases, NOMINAL, rng, length_noise=0.0)
+    tab = synthetic_table(bases, NOMINAL, rng, length_noise=0.0)
     cfg = write_config(tmp_path / "dualbase.yaml")
-    out = db.run(cfg, write_table(tmp_path / "m.csv", tab), tmp_path / "out", tmp_path / "rep")
+    out = run(cfg, write_table(tmp_path / "m.csv", tab), tmp_path / "out", tmp_path / "rep")
     pts = pd.read_parquet(tmp_path / "out" / "points.parquet")
     for row in pts.itertuples():
-        k = db.POINTS.index(row.point)
+        k = POINTS.index(row.point)
         truth_mm = transform_points(bases[row.robot], NOMINAL[k]) / MM
         np.testing.assert_allclose([row.x_mm, row.y_mm, row.z_mm], truth_mm, atol=1e-9, rtol=0)
     frames = pd.read_parquet(tmp_path / "out" / "frames.parquet").set_index(["name", "group"])
-    m = frames.loc[("T_B1_G", "all"), list(db.MATRIX_COLUMNS)].to_numpy(float).reshape(4, 4)
+    m = frames.loc[("T_B1_G", "all"), list(MATRIX_COLUMNS)].to_numpy(float).reshape(4, 4)
     np.testing.assert_allclose(m[:3, 3], bases["B1"][:3, 3] / MM, atol=1e-9, rtol=0)
     np.testing.assert_allclose(m[:3, :3], bases["B1"][:3, :3], atol=1e-12)
     assert out.result.point("B2", "p3").fit.rms < 1e-12
@@ -308,7 +340,7 @@ def test_cli_end_to_end_on_the_shipped_example(tmp_path):
     from rerun.chunk import RrdReader
 
     out, rep = tmp_path / "out", tmp_path / "rep"
-    result = CliRunner().invoke(db.command, [
+    result = CliRunner().invoke(command, [
         "--config", str(EXAMPLE / "dualbase.yaml"), "--out", str(out), "--reports", str(rep),
         "--tool-table", str(EXAMPLE / "tool_poses.csv")])
     assert result.exit_code == 0, result.output + repr(result.exception)
@@ -335,9 +367,9 @@ def test_cli_end_to_end_on_the_shipped_example(tmp_path):
     frames = pd.read_parquet(out / "frames.parquet")
     assert set(frames.name) >= {"T_abb_G", "T_kuka_G", "T_kuka_abb", "T_abb_kuka", "T_E_T"}
     row = frames[(frames.name == "T_kuka_abb") & (frames.group == "all")]
-    T = row[list(db.MATRIX_COLUMNS)].to_numpy(float).reshape(4, 4).copy()
+    T = row[list(MATRIX_COLUMNS)].to_numpy(float).reshape(4, 4).copy()
     T[:3, 3] *= MM
-    dp, da = db.repeatability(T, truth["T_kuka_abb"])
+    dp, da = repeatability(T, truth["T_kuka_abb"])
     assert dp < 2.0 * MM and np.degrees(da) < 0.05
     tool = frames[(frames.name == "T_E_T") & (frames.parent == "abb/E")]
     t = tool[["m03", "m13", "m23"]].to_numpy(float)[0]
@@ -363,7 +395,7 @@ def test_yaml_typo_names_the_key(tmp_path, capsys):
     cfg = write_config(tmp_path / "dualbase.yaml", "robots:\n  - nmae: B1\n"
                        "geometry: {z1_mm: 450, z2_mm: 150, x3_mm: 300}\n")
     with pytest.raises(InputError) as exc:
-        db.load_config(cfg)
+        load_config(cfg)
     msg = str(exc.value)
     assert "dualbase.yaml" in msg and "key 'robots.0.nmae'" in msg
     assert "extra inputs are not permitted" in msg and "did you mean 'name'" in msg
@@ -384,7 +416,7 @@ def test_yaml_typo_names_the_key(tmp_path, capsys):
 ])
 def test_config_errors(tmp_path, text, key):
     with pytest.raises(InputError) as exc:
-        db.load_config(write_config(tmp_path / "c.yaml", text))
+        load_config(write_config(tmp_path / "c.yaml", text))
     assert f"key '{key}'" in str(exc.value)
 
 
@@ -392,7 +424,7 @@ def table_error(tmp_path, edit) -> str:
     csv = (EXAMPLE / "measurements.csv").read_text().splitlines()
     (tmp_path / "m.csv").write_text("\n".join(edit(csv)) + "\n")
     with pytest.raises(InputError) as exc:
-        db.run(EXAMPLE / "dualbase.yaml", tmp_path / "m.csv", tmp_path / "out", tmp_path / "rep")
+        run(EXAMPLE / "dualbase.yaml", tmp_path / "m.csv", tmp_path / "out", tmp_path / "rep")
     assert not (tmp_path / "out").exists()
     return str(exc.value)
 
@@ -411,13 +443,13 @@ def test_table_errors_name_file_row_and_column(tmp_path):
 def test_coplanar_table_is_an_input_error(tmp_path):
     rng = np.random.default_rng(13)
     bases, _ = truth_bases(rng)
-    tab = db.synthetic_table(bases, NOMINAL, rng, length_noise=SIGMA)
+    tab = synthetic_table(bases, NOMINAL, rng, length_noise=SIGMA)
     sel = (tab.robot == "B2") & (tab.point == "p3")
     tab.loc[sel, "z"] = 0.5
     p3 = transform_points(bases["B2"], NOMINAL[2])
     tab.loc[sel, "length"] = np.linalg.norm(tab.loc[sel, ["x", "y", "z"]].to_numpy() - p3, axis=1)
     with pytest.raises(InputError) as exc:
-        db.run(write_config(tmp_path / "c.yaml"), write_table(tmp_path / "m.csv", tab),
+        run(write_config(tmp_path / "c.yaml"), write_table(tmp_path / "m.csv", tab),
                tmp_path / "out", tmp_path / "rep")
     msg = str(exc.value)
     assert "m.csv" in msg and "coplanar" in msg and "robot 'B2', point p3, group 'all'" in msg

@@ -4,7 +4,7 @@ Two halves: the *data* functions read what a figure shows from ``processed/`` (p
 errors, the identification joint samples, predicted and measured tool positions) and return
 plain arrays; the *figure* functions take those arrays and write one PNG each, headless
 (matplotlib's Agg canvas through :class:`matplotlib.figure.Figure`, never pyplot, so nothing is
-global and nothing needs a display), atomically (:func:`pipeline.io.files.atomic_path`).
+global and nothing needs a display), atomically (:mod:`pipeline.report.figures`).
 
 Units in the figures: mm for positions and errors, degrees for revolute joints (mm for
 prismatic ones). Colours as in the Rerun recordings: nominal orange, calibrated blue, measured
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.io.files import atomic_path
+from pipeline.report.figures import new_figure, save_figure
 
 MM = 1e3
 DPI = 90
@@ -215,20 +215,17 @@ def figure(path, width: float, height: float, margins=(0.7, 0.2, 0.55, 0.55), ga
     rows, in inches): matplotlib's automatic layouts draw the figure several times and cost more
     than the drawing itself."""
     import matplotlib
-    from matplotlib.figure import Figure
 
     left, right, bottom, top = margins
     rows, cols = subplots.get("nrows", 1), subplots.get("ncols", 1)
     aw = (width - left - right - gaps[0] * (cols - 1)) / cols
     ah = (height - bottom - top - gaps[1] * (rows - 1)) / rows
     with matplotlib.rc_context(STYLE):
-        fig = Figure(figsize=(width, height))
+        fig, axes = new_figure(width, height, **subplots)
         fig.subplots_adjust(left=left / width, right=1 - right / width, bottom=bottom / height,
                             top=1 - top / height, wspace=gaps[0] / aw, hspace=gaps[1] / ah)
-        axes = fig.subplots(squeeze=False, **subplots)
         yield fig, axes
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png", dpi=DPI)
+        save_figure(fig, path, DPI)
 
 
 def envelope(x: np.ndarray, y: np.ndarray, bins: int = ENVELOPE_BINS):
@@ -312,7 +309,7 @@ def session_joints(catalog, session: str, names) -> np.ndarray:
     the mocap frames of a circle session, the poses of a static table."""
     import pandas as pd
 
-    from pipeline.stages.session import read_static_table
+    from pipeline.tasks.sessions import read_static_table
 
     kind = session_kind(catalog, session)
     if kind == "static":

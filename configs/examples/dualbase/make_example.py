@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pipeline.dualbase import (MM, nominal_points, pose_zyx, rotation_zyx, synthetic_table,
-                               euler_zyx)
-from pipeline.geometry import make_transform
+from pipeline.apps.dualbase.frames import nominal_points, pose_zyx
+from pipeline.apps.dualbase.multilateration import MM
+from pipeline.apps.dualbase.synthetic import synthetic_table
+from pipeline.geometry import euler_zyx, make_transform, rotation_zyx
 
 HERE = Path(__file__).resolve().parent
 SEED = 20230714
