@@ -1,7 +1,7 @@
 """Geometry core against analytic truth (property-based)."""
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -35,6 +35,31 @@ def test_plane_normal_is_smallest_singular_vector():
     plane = g.fit_plane(pts, towards=[0, 0, 1])
     assert np.allclose(plane.normal, [0, 0, 1], atol=1e-3)
     assert plane.rms == pytest.approx(1e-4, rel=0.2)
+
+
+@given(seed=seeds, n=unit3)
+def test_batched_planes_with_missing_points(seed, n):
+    """fit_planes on stacks with unseen (NaN) points: per sample the plane of the seen points
+    (the known normal ±, their centroid); fewer than 3 or collinear points show in n_seen / the
+    singular values."""
+    rng = np.random.default_rng(seed)
+    u, w = g.orthonormal_basis(n)
+    c = rng.uniform(-1, 1, (6, 3))
+    pts = c[:, None] + rng.uniform(-1, 1, (6, 5, 1)) * u + rng.uniform(-1, 1, (6, 5, 1)) * w
+    seen = rng.random((6, 5)) > 0.3
+    seen[0] = True
+    seen[1] = [True, True, False, False, False]
+    pts[~seen] = np.nan
+    pts[2] = c[2] + np.linspace(-1, 1, 5)[:, None] * u      # collinear
+    seen[2] = True
+    centroid, normal, sv, n_seen = g.fit_planes(pts)
+    assert np.array_equal(n_seen, seen.sum(axis=1))
+    ok = (n_seen >= 3) & (sv[:, 1] > 1e-9 * sv[:, 0])
+    assert not ok[1] and not ok[2] and ok[0]
+    for i in np.flatnonzero(ok):
+        assert abs(normal[i] @ n) == pytest.approx(1.0, abs=1e-9)
+        np.testing.assert_allclose(centroid[i], pts[i, seen[i]].mean(axis=0), atol=1e-12)
+        assert sv[i, 2] < 1e-9
 
 
 def test_plane_fit_rejects_collinear():
@@ -183,3 +208,142 @@ def test_batched_rigid_fit_matches_the_single_fit(seed):
     for n in np.flatnonzero(valid):
         T, _ = g.fit_rigid_transform(layout[seen[n]], meas[n, seen[n]])
         assert np.allclose(Rb[n], T[:3, :3], atol=1e-9) and np.allclose(tb[n], T[:3, 3], atol=1e-9)
+
+
+@given(seed=seeds, k=st.integers(3, 8))
+def test_weighted_rigid_fit_equals_repeating_points(seed, k):
+    """Integer weights are the same as repeating points (an independent truth for the weights);
+    with scale, the Umeyama scale of an exactly scaled copy is recovered."""
+    rng = np.random.default_rng(seed)
+    src = rng.uniform(-1, 1, (k, 3))
+    dst = src @ random_rotation(seed).T + rng.uniform(-1, 1, 3) + rng.normal(0, 0.05, (k, 3))
+    w = rng.integers(1, 4, k)
+    Tw, rms_w = g.fit_rigid_transform(src, dst, weights=w.astype(float))
+    Tr, rms_r = g.fit_rigid_transform(np.repeat(src, w, axis=0), np.repeat(dst, w, axis=0))
+    assert np.allclose(Tw, Tr, atol=1e-9) and rms_w == pytest.approx(rms_r, rel=1e-9, abs=1e-12)
+    R2 = random_rotation(seed ^ 1)
+    Ts, _, s = g.fit_rigid_transform(src, 0.4 * (src @ R2.T) + 2.0, weights=w, with_scale=True)
+    assert s == pytest.approx(0.4, rel=1e-9) and np.allclose(Ts[:3, :3], 0.4 * R2, atol=1e-9)
+
+
+def test_batched_rigid_fit_per_sample_layouts_weights_and_unknown_markers():
+    rng = np.random.default_rng(5)
+    R = Rotation.random(4, random_state=5).as_matrix()
+    t = rng.uniform(-1, 1, (4, 3))
+    layouts = rng.uniform(-0.1, 0.1, (4, 6, 3))             # one layout per sample
+    meas = np.einsum("nij,nkj->nki", R, layouts) + t[:, None]
+    w = rng.uniform(0.2, 2.0, (4, 6))
+    w[2, 4:] = 0.0
+    layouts[2, 4:] = np.nan                                 # unknown where unweighted: ignored
+    meas[2, 4:] = np.nan
+    Rb, tb, valid = g.fit_rigid_transforms(layouts, meas, w)
+    assert valid.all()
+    assert np.allclose(Rb, R, atol=1e-12) and np.allclose(tb, t, atol=1e-12)
+    Rb, tb, valid = g.fit_rigid_transforms(layouts[:, :3], meas[:, :3], np.ones((4, 3)) * [1, 1, 0])
+    assert not valid.any() and np.allclose(Rb, np.eye(3))   # two markers do not fix a rotation
+
+
+# --------------------------------------------------------------------------- angles, rotations
+angles = st.floats(-1e3, 1e3, allow_nan=False)
+
+
+@settings(max_examples=300, deadline=None)
+@given(x=angles)
+@example(x=np.pi)
+@example(x=-np.pi)
+@example(x=np.nextafter(-np.pi, -4.0))          # float mod returns 2π here: the guarded case
+@example(x=np.nextafter(np.pi, 4.0))
+@example(x=3 * np.pi)
+@example(x=-3 * np.pi)
+@example(x=0.0)
+@example(x=-0.0)
+def test_wrap_angle_interval_and_same_angle(x):
+    w = float(g.wrap_angle(x))
+    assert -np.pi <= w < np.pi
+    # the same angle: the difference is a whole number of turns (up to the rounding of x)
+    turns = (x - w) / (2 * np.pi)
+    assert abs(turns - round(turns)) < 1e-15 * (1 + abs(x))
+
+
+def test_wrap_angle_values_and_shapes():
+    x = np.array([np.pi, -np.pi, 3 * np.pi, 0.5 - 2 * np.pi, 2 * np.pi, -0.25])
+    np.testing.assert_allclose(g.wrap_angle(x), [-np.pi, -np.pi, -np.pi, 0.5, 0.0, -0.25], atol=1e-15)
+    assert g.wrap_angle(x.reshape(2, 3)).shape == (2, 3)
+    assert np.ndim(g.wrap_angle(1.0)) == 0
+    # the formula the three old copies used returns +π just below −π; wrap_angle does not
+    xb = np.nextafter(-np.pi, -4.0)
+    assert (xb + np.pi) % (2 * np.pi) - np.pi == np.pi and g.wrap_angle(xb) == -np.pi
+
+
+def test_wrap_angle_in_the_geometric_angle_residuals():
+    """Caller: the tangential residuals r·wrap(φ − q − φ̄) of a joint-axis fit. A point half a
+    turn off gives |residual| = r·π whichever end of the interval wrap picks; the others 0."""
+    from pipeline.identify.geometric import _orient
+    n = g.unit(np.array([0.1, -0.2, 1.0]))
+    u, w = g.orthonormal_basis(n)
+    q = np.linspace(0.0, 2.0, 41)
+    phi = q.copy()
+    phi[20] += np.pi                                        # that point sits opposite
+    c, r = np.array([0.1, 0.2, 0.3]), 0.2
+    p = c + r * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * w)
+    circle = g.fit_circle(np.delete(p, 20, axis=0), towards=n)
+    _, tangential = _orient(circle, p, q)
+    z = np.mean(np.exp(1j * (phi - q)))                     # the mean the residuals are taken about
+    expected = r * np.angle(np.exp(1j * (phi - q - np.angle(z))))
+    np.testing.assert_allclose(np.abs(tangential), np.abs(expected), atol=1e-9)
+    assert abs(tangential[20]) == pytest.approx(r * (np.pi - abs(np.angle(z))), abs=1e-9)
+
+
+def explicit_zyx(a, b, c):
+    """Rz(α) Ry(β) Rx(γ) as a product of elementary rotations written out here."""
+    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+    Rz = np.array([[ca, -sa, 0], [sa, ca, 0], [0, 0, 1.0]])
+    Ry = np.array([[cb, 0, sb], [0, 1.0, 0], [-sb, 0, cb]])
+    Rx = np.array([[1.0, 0, 0], [0, cc, -sc], [0, sc, cc]])
+    return Rz @ Ry @ Rx
+
+
+@settings(max_examples=100, deadline=None)
+@given(a=st.floats(-np.pi, np.pi), b=st.floats(-1.5, 1.5), c=st.floats(-np.pi, np.pi))
+def test_zyx_euler_against_the_explicit_product_and_eqs_4_8_to_4_10(a, b, c):
+    R = explicit_zyx(a, b, c)
+    assert np.allclose(g.rotation_zyx([a, b, c]), R, atol=1e-14)
+    e = g.euler_zyx(R)
+    # [4.8–4.10]: α = atan2(n21, n11), β = asin(−n31), γ = atan2(n32, n33)
+    thesis = [np.arctan2(R[1, 0], R[0, 0]), np.arcsin(-R[2, 0]), np.arctan2(R[2, 1], R[2, 2])]
+    assert np.abs(g.wrap_angle(e - thesis)).max() < 1e-12       # ±π may come out as ∓π
+    assert np.abs(g.wrap_angle(e - [a, b, c])).max() < 1e-9      # the same angles (mod 2π)
+
+
+def test_zyx_euler_stacks_gimbal_lock_and_nan():
+    ang = np.array([[0.3, -0.2, 1.1], [-2.0, 0.7, 0.4]])
+    R = g.rotation_zyx(ang[None])                          # (1, 2, 3, 3)
+    assert R.shape == (1, 2, 3, 3)
+    np.testing.assert_allclose(g.euler_zyx(R)[0], ang, atol=1e-12)
+    lock = explicit_zyx(0.5, np.pi / 2, 0.2)                # only α − γ is defined
+    e = g.euler_zyx(lock)
+    assert e[2] == 0.0 and np.allclose(g.rotation_zyx(e), lock, atol=1e-12)
+    assert np.isnan(g.euler_zyx(np.full((3, 3), np.nan))).all()
+
+
+@settings(max_examples=100, deadline=None)
+@given(axis=unit3, angle=st.one_of(st.floats(0.0, np.pi - 1e-6), st.floats(1e-14, 1e-6)), seed=seeds)
+def test_rotation_log_and_angle_of_rodrigues(axis, angle, seed):
+    R = g.rodrigues(axis, angle)
+    w = g.rotation_log(R)
+    np.testing.assert_allclose(w, angle * axis, atol=5e-15 + 1e-9 * (angle > 3.0))
+    assert g.rotation_angle(R) == pytest.approx(angle, abs=5e-15)
+    stack = np.stack([R, np.full((3, 3), np.nan), random_rotation(seed)])
+    ang = g.rotation_angle(stack)
+    assert ang.shape == (3,) and np.isnan(ang[1]) and 0 <= ang[2] <= np.pi
+
+
+@given(axis=unit3, seed=seeds)
+def test_rotate_about_axis_is_the_rotation_matrix_applied(axis, seed):
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=(4, 5, 3))
+    ang = rng.uniform(-7, 7, (4, 5))
+    out = g.rotate_about_axis(v, axis, ang)
+    ref = np.einsum("nkij,nkj->nki", Rotation.from_rotvec(ang.reshape(-1, 1) * axis).as_matrix().reshape(4, 5, 3, 3), v)
+    np.testing.assert_allclose(out, ref, atol=1e-12)
+    np.testing.assert_allclose(g.rotate_about_axis(v[0, 0], axis, 0.3), g.rodrigues(axis, 0.3) @ v[0, 0], atol=1e-14)

@@ -3,15 +3,15 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pipeline.geometry import make_transform
-from pipeline.kinematics import fk
+from pipeline.geometry import make_transform, wrap_angle
+from pipeline.kinematics import fk, pose_errors
 from pipeline.io.models import load_model
-from pipeline.kinematics.ik_aubo import (check_structure, equivalent_near, follow_path, ik, nearest_solution,
-                                         pose_errors, singularity_measures, wrap_angle)
+from pipeline.kinematics.ik_aubo import (_into_limits, check_structure, equivalent_near, follow_path, ik,
+                                         nearest_solution, singularity_measures)
 
 AUBO = load_model("aubo_i5")
 
@@ -73,13 +73,21 @@ def aubo_variant(seed):
 
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 2 ** 31 - 1))
+@example(560533)        # pose 14 is wrist-singular (|sin θ5| = 1e-7): q4, q6 not recoverable alone
 def test_property_variants_with_base_and_tool(seed):
     model = aubo_variant(seed)
     q = model.random_configurations(50, rng=seed)
     T = fk(model, q)
     res = ik(model, T)
     assert_solutions_reproduce(model, res, T)
-    assert generating_distance(res, q).max() < 1e-7
+    # a degenerate draw: in the reported wrist-singular zone only q4 + q6 is defined and q6 is
+    # the given q6_singular (default 0), so the generator is found only when given its q6
+    singular = res.wrist_singular.any(axis=1)
+    assert generating_distance(res, q)[~singular].max() < 1e-7
+    if singular.any():
+        again = ik(model, T[singular], q6_singular=q[singular, 5])
+        assert_solutions_reproduce(model, again, T[singular])
+        assert generating_distance(again, q[singular]).max() < 1e-7
 
 
 @settings(max_examples=60, deadline=None)
@@ -139,6 +147,24 @@ def test_structure_check_rejects_other_chains():
         check_structure(load_model("panda"))
     with pytest.raises(ValueError, match="not an AUBO"):
         check_structure(AUBO.replace(alpha=AUBO.alpha + 0.1))
+
+
+def test_into_limits_at_half_turns():
+    """The caller of wrap_angle in the IK: every angle goes to its representative inside the
+    limits (the lowest one), and where none is inside the wrapped value — in [−π, π), so ±π
+    both give −π — is outside, hence rejected."""
+    wide = AUBO.replace(q_min=np.full(6, -np.pi), q_max=np.full(6, np.pi))
+    q = np.array([[np.pi, -np.pi, 3 * np.pi, -3 * np.pi, np.nextafter(-np.pi, -4.0), 7.0]])
+    out = _into_limits(q, wide)
+    assert wide.within_limits(out).all()
+    np.testing.assert_allclose(np.exp(1j * out), np.exp(1j * q), atol=1e-14)   # same angles mod 2π
+    assert (out[0, :4] == -np.pi).all()                   # the lowest representative of a half turn
+    narrow = _into_limits(q, AUBO)                          # ±175°: a half turn has no representative
+    assert (narrow[0, :5] == -np.pi).all() and not AUBO.within_limits(narrow).any()
+    # a configuration with half turns in wide limits is found by the IK, at −π
+    qs = np.array([-np.pi, -0.4, 1.2, 0.5, 1.0, -np.pi])
+    res = ik(wide, fk(wide, qs))
+    assert generating_distance(res, qs[None]).max() < 1e-7
 
 
 def test_equivalent_near_wraps_within_limits():

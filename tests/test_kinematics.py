@@ -8,11 +8,42 @@ from scipy.spatial.transform import Rotation
 
 from pipeline.kinematics import (convert, dh_from_axes, dh_transform, fk, frame_jacobian, frames,
                                  identification_jacobian, joint_axes, model_from_axes,
-                                 point_jacobian, to_modified, to_standard, tool_points)
+                                 point_jacobian, pose_error, pose_errors, to_modified, to_standard,
+                                 tool_points)
 from pipeline.io.models import load_model
 from strategies import robot_models
 
 seeds = st.integers(0, 2**32 - 1)
+
+
+# the elementary transforms, written here independently of pipeline.kinematics.dh
+def Rx(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])
+
+
+def Rz(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+
+
+def Tx(x):
+    T = np.eye(4)
+    T[0, 3] = x
+    return T
+
+
+def Tz(z):
+    T = np.eye(4)
+    T[2, 3] = z
+    return T
+
+
+def reference_link(convention, a, alpha, d, theta):
+    """[2.17]: Rz(θ) Tz(d) Tx(a) Rx(α); [1.1]: Rx(α) Tx(a) Rz(θ) Tz(d) — explicit 4x4 products."""
+    if convention == "standard_dh":
+        return Rz(theta) @ Tz(d) @ Tx(a) @ Rx(alpha)
+    return Rx(alpha) @ Tx(a) @ Rz(theta) @ Tz(d)
 
 
 def reference_fk(model, q):
@@ -22,9 +53,9 @@ def reference_fk(model, q):
         T = model.T_world_base.copy()
         for i in range(model.n_joints):
             pr = model.joint_types[i] == "prismatic"
-            T = T @ dh_transform(model.convention, model.a[i], model.alpha[i],
-                                 model.d[i] + (qs[i] if pr else 0.0),
-                                 model.theta[i] + (0.0 if pr else qs[i]))
+            T = T @ reference_link(model.convention, model.a[i], model.alpha[i],
+                                   model.d[i] + (qs[i] if pr else 0.0),
+                                   model.theta[i] + (0.0 if pr else qs[i]))
         out.append(T @ model.T_last_tool)
     return np.array(out)
 
@@ -73,6 +104,36 @@ def test_fk_large_batches_cross_block_boundaries():
     assert np.abs(T[idx] - reference_fk(m, q[idx])).max() < 1e-12
     fr = frames(m, q)
     assert np.abs(fr.o[-1][idx] - T[idx, :3, 3]).max() < 1e-12
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=seeds, convention=st.sampled_from(["standard_dh", "modified_dh"]), prismatic=st.booleans())
+def test_dh_transform_batched_equals_the_explicit_products(seed, convention, prismatic):
+    rng = np.random.default_rng(seed)
+    a, d = rng.uniform(-1, 1, (2, 5))
+    alpha, theta, q = rng.uniform(-4, 4, (3, 5))
+    T = dh_transform(convention, a, alpha, d, theta, q=q, prismatic=prismatic)
+    assert T.shape == (5, 4, 4)
+    for i in range(5):
+        ref = reference_link(convention, a[i], alpha[i], d[i] + (q[i] if prismatic else 0.0),
+                             theta[i] + (0.0 if prismatic else q[i]))
+        assert np.abs(T[i] - ref).max() < 1e-14
+    # scalars give one 4x4; broadcasting a scalar parameter against an array
+    assert dh_transform(convention, a[0], alpha[0], d[0], theta[0]).shape == (4, 4)
+    assert np.array_equal(dh_transform(convention, a[0], alpha[0], d[0], theta)[3],
+                          dh_transform(convention, a[0], alpha[0], d[0], theta[3]))
+
+
+def test_fk_is_the_product_of_dh_transforms_bit_for_bit():
+    """One link transform for everything: FK composes exactly what dh_transform returns (the
+    AUBO IK and the URDF export use the latter)."""
+    for name in ("panda", "panda_craig", "aubo_i5"):
+        m = load_model(name)
+        q = m.random_configurations(50, rng=3)
+        T = np.broadcast_to(m.T_world_base, (50, 4, 4))
+        for i in range(m.n_joints):
+            T = T @ dh_transform(m.convention, m.a[i], m.alpha[i], m.d[i], m.theta[i] + q[:, i])
+        assert np.abs(fk(m, q) - T @ m.T_last_tool).max() < 1e-14
 
 
 def test_fk_rejects_wrong_joint_count():
@@ -215,3 +276,62 @@ def test_axes_to_dh_flags_parallel_axes():
                        T_world_base=res.T_world_base, T_last_tool=res.T_last_tool)
     q = aubo.random_configurations(100, rng=2)
     assert np.abs(fk(new, q) - fk(aubo, q)).max() < 1e-9
+
+
+# ------------------------------------------------------------------ pose errors [4.3, 4.4]
+@settings(max_examples=60, deadline=None)
+@given(seed=seeds, angle=st.one_of(st.floats(0.0, 3.1), st.floats(1e-12, 1e-6)))
+def test_pose_error_recovers_a_known_rotation_vector_and_offset(seed, angle):
+    """T̂ = (δR R, p + δp) with δR = exp([ω]x) of a known rotation vector: e_R = ω exactly
+    (world frame, [4.4]) — also for tiny angles, where acos of the trace would lose them."""
+    rng = np.random.default_rng(seed)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    w = angle * axis
+    R = Rotation.random(random_state=seed % 2**32).as_matrix()
+    p, dp = rng.normal(size=3), rng.normal(size=3)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    T_hat = np.eye(4)
+    T_hat[:3, :3], T_hat[:3, 3] = Rotation.from_rotvec(w).as_matrix() @ R, p + dp
+    e_p, e_R = pose_error(T_hat, T)
+    np.testing.assert_allclose(e_p, dp, atol=1e-15 * (1 + np.abs(p).max()) * 4)
+    np.testing.assert_allclose(e_R, w, atol=2e-15)
+    n_p, n_R = pose_errors(T_hat[None], T[None])
+    assert n_p.shape == n_R.shape == (1,)
+    assert n_R[0] == pytest.approx(angle, abs=2e-15)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=seeds)
+def test_pose_errors_are_the_norms_of_pose_error(seed):
+    """The sizes use the chord formula for the angle: the same as ‖log(R̂Rᵀ)‖ for every pair,
+    near 0, in between and near π."""
+    rng = np.random.default_rng(seed)
+    R = Rotation.random(50, random_state=seed % 2**32).as_matrix()
+    angles = np.concatenate([10.0 ** rng.uniform(-12, -3, 20), rng.uniform(0, np.pi, 20),
+                             np.pi - 10.0 ** rng.uniform(-6, -1, 10)])
+    w = angles[:, None] * Rotation.random(50, random_state=(seed + 7) % 2**32).as_rotvec() / \
+        np.linalg.norm(Rotation.random(50, random_state=(seed + 7) % 2**32).as_rotvec(), axis=1)[:, None]
+    T = np.tile(np.eye(4), (50, 1, 1))
+    T[:, :3, :3], T[:, :3, 3] = R, rng.normal(size=(50, 3))
+    T_hat = T.copy()
+    T_hat[:, :3, :3] = Rotation.from_rotvec(w).as_matrix() @ R
+    e_p, e_R = pose_error(T_hat, T)
+    n_p, n_R = pose_errors(T_hat, T)
+    np.testing.assert_allclose(n_p, np.linalg.norm(e_p, axis=1), atol=0)
+    np.testing.assert_allclose(n_R, np.linalg.norm(e_R, axis=1), rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(n_R, angles, rtol=1e-9, atol=1e-15)
+
+
+def test_pose_errors_broadcast_and_nan():
+    m = load_model("aubo_i5")
+    q = m.random_configurations(7, rng=2)
+    T = fk(m, q)
+    e_p, e_R = pose_errors(T, T[0])                        # (7,) against one pose
+    assert e_p.shape == e_R.shape == (7,) and e_p[0] == 0.0 and e_R[0] == 0.0
+    assert (e_p[1:] > 0).all() and (e_R[1:] > 0).all() and (e_R <= np.pi).all()
+    bad = T.copy()
+    bad[3] = np.nan
+    e_p, e_R = pose_errors(bad, T)
+    assert np.isnan(e_p[3]) and np.isnan(e_R[3]) and np.isfinite(np.delete(e_R, 3)).all()

@@ -186,6 +186,28 @@ def test_lowpass_respects_gaps_and_is_off_by_default():
         lowpass(x, RATE, 200.0)
 
 
+def test_one_lowpass_for_clean_and_sync():
+    """pipeline.stages.filters: the ``"sample"`` ends are scipy's own ``filtfilt(b, a, x)``
+    (what the sync's speed signal always did), the ``"line"`` ends the cleaning's padding;
+    both zero-phase Butterworth, differing only near the ends."""
+    from scipy.signal import butter, filtfilt
+
+    from pipeline.stages.filters import zero_phase_lowpass
+    rng = np.random.default_rng(3)
+    t = np.arange(3000) / 200.0
+    x = np.column_stack([np.sin(t), 0.3 * t, np.cos(2 * t)]) + rng.normal(0, 1e-3, (3000, 3))
+    b, a = butter(2, 4.0 / 100.0)
+    np.testing.assert_array_equal(zero_phase_lowpass(x, 200.0, 4.0, ends="sample"), filtfilt(b, a, x, axis=0))
+    line = zero_phase_lowpass(x, 200.0, 4.0)
+    np.testing.assert_array_equal(line, lowpass(x, 200.0, 4.0))           # clean.lowpass: per run, same
+    inner = slice(200, -200)                                               # away from the ends: same filter
+    assert np.abs(line[inner] - filtfilt(b, a, x, axis=0)[inner]).max() < 1e-6
+    short = x[:9]                                                          # not longer than the padding
+    np.testing.assert_array_equal(zero_phase_lowpass(short, 200.0, 4.0, ends="sample"), short)
+    with pytest.raises(ValueError, match="ends"):
+        zero_phase_lowpass(x, 200.0, 4.0, ends="even")
+
+
 # --------------------------------------------------------------------------- static windows
 def stop_and_go(rate=1000.0, noise=0.0, seed=0):
     """Joint log: holds and constant-speed moves of several joints. Returns t, q and the

@@ -5,7 +5,7 @@ import pytest
 
 from pipeline.stages.clean import static_windows
 from pipeline.stages.segment import (SEGMENT_COLUMNS, SegmentParams, joint_segments, longest_per_joint,
-                                     segments_table, static_segments)
+                                     segment_columns, static_segments)
 
 RATE = 1000.0
 HOME = np.array([0.0, -0.4, 0.0, -2.0, 0.0, 1.7, 0.785])
@@ -133,12 +133,16 @@ def test_longest_per_joint_and_table():
     best = longest_per_joint(segs)
     assert [s.joint for s in best] == list(range(7))
     assert [round(s.arc, 2) for s in best] == [1.0, 0.8, 1.0, 0.8, 1.0, 0.8, 1.0]
-    df = segments_table(segs, joint_names=[f"panda_joint{i + 1}" for i in range(7)])
-    assert list(df.columns) == SEGMENT_COLUMNS + ["joint_name"]
-    assert len(df) == 9 and df["joint_name"].iloc[3] == "panda_joint4"
-    assert (df["end_index"] > df["start_index"]).all()
+    df = segment_columns(segs, joint_names=[f"panda_joint{i + 1}" for i in range(7)])
+    assert list(df) == SEGMENT_COLUMNS + ["joint_name"]
+    assert len(df["segment"]) == 9 and df["joint_name"][3] == "panda_joint4"
+    assert df["joint_name"][3] == f"panda_joint{df['joint'][3] + 1}"
+    assert (df["end_index"] > df["start_index"]).all() and df["start_index"].dtype.kind == "i"
     np.testing.assert_allclose(df["duration"], df["end_time"] - df["start_time"])
-    assert segments_table([]).shape == (0, len(SEGMENT_COLUMNS))
+    np.testing.assert_array_equal(df["arc"], [s.arc for s in segs])
+    empty = segment_columns([])
+    assert list(empty) == SEGMENT_COLUMNS and all(len(v) == 0 for v in empty.values())
+    assert empty["joint"].dtype.kind == "i" and empty["arc"].dtype.kind == "f"
     with pytest.raises(ValueError, match="expected q"):
         joint_segments(t, q[:-1])
 
@@ -155,6 +159,6 @@ def test_static_segments_are_the_clean_static_windows():
     assert len(segs) == 6
     assert [(s.start_index, s.end_index) for s in segs] == [(w.start_index, w.end_index) for w in wins]
     assert all(s.joint == -1 and np.isnan(s.q_start) for s in segs)
-    df = segments_table(segs, joint_names=[str(i) for i in range(7)])
-    assert (df["joint_name"] == "").all()
-    assert df["duration"].iloc[4] == pytest.approx(1.8, abs=0.15)
+    df = segment_columns(segs, joint_names=[str(i) for i in range(7)])
+    assert all(name == "" for name in df["joint_name"])
+    assert df["duration"][4] == pytest.approx(1.8, abs=0.15)

@@ -1,5 +1,11 @@
 """Clock sync (pipeline.stages.sync): offset and drift from the motion, quality flags,
-resampling — on synthetic sessions built with the simulator's own clock model."""
+resampling.
+
+The synthetic sessions are built with the clock written out here, independently of the code
+under test (``ClockModel``, which the simulator shares): the robot log is sampled at whole
+ticks of ``t_robot = offset + (1 + drift) · t_mocap`` and the motion evaluated at
+``t_mocap = (t_robot − offset) / (1 + drift)``. A sign or convention error in the estimator can
+then not cancel against the same error in the data."""
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -8,7 +14,7 @@ from scipy.interpolate import CubicSpline
 
 from pipeline.kinematics import tool_points
 from pipeline.io.models import load_model
-from pipeline.simulate.clocks import RobotClock, robot_sample_times
+from pipeline.simulate.clocks import robot_sample_times
 from pipeline.stages.sync import (ClockModel, SpeedSignal, SyncParams, _masked_ncc, estimate_clock,
                                   estimate_clock_from_speeds, resample_joints, tool_speed)
 
@@ -24,15 +30,16 @@ def session(offset, drift, duration=90.0, seed=0, noise=1e-4, still=False, gaps=
     knots = np.arange(-5.0, duration + 10.0, 1.5)
     qk = HOME + (0.0 if still else 0.6) * rng.uniform(-1, 1, (len(knots), 7))
     motion = CubicSpline(knots, qk)
-    clock = RobotClock(offset, drift)
     t_m = np.arange(int(duration * 240)) / 240.0
     R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])      # world ≠ base
     p_m = tool_points(MODEL, motion(t_m)) @ R.T + [1.0, 2.0, 0.3] + rng.normal(0, noise, (len(t_m), 3))
     if gaps:
         p_m[1000:1100] = np.nan
         p_m[5000:5003] = np.nan
-    t_r = robot_sample_times(clock, -0.7, t_m[-1] + 0.9, 1000.0)
-    q_r = motion(clock.to_mocap(t_r)) + rng.normal(0, 5e-6, (len(t_r), 7))
+    # the robot clock, by hand: 1 kHz ticks covering mocap times −0.7 … end + 0.9 s
+    first, last = offset + (1 + drift) * -0.7, offset + (1 + drift) * (t_m[-1] + 0.9)
+    t_r = np.arange(np.ceil(first * 1000), np.floor(last * 1000) + 1) / 1000.0
+    q_r = motion((t_r - offset) / (1 + drift)) + rng.normal(0, 5e-6, (len(t_r), 7))
     if drops:
         keep = np.ones(len(t_r), bool)
         keep[rng.integers(10, len(t_r) - 10, 30)] = False
@@ -40,11 +47,19 @@ def session(offset, drift, duration=90.0, seed=0, noise=1e-4, still=False, gaps=
     return t_m, p_m, t_r, q_r
 
 
-def test_clock_convention_is_the_simulators():
+def test_clock_model_known_numbers():
+    """t_robot = offset + (1 + drift) · t_mocap, checked on numbers worked out by hand."""
     t = np.array([0.0, 1.0, 100.0])
-    for off, dr in ((3.2, 4e-5), (-1.0, -2.5e-5)):
-        np.testing.assert_allclose(ClockModel(off, dr).to_robot(t), RobotClock(off, dr).to_robot(t), rtol=0, atol=1e-15)
-        np.testing.assert_allclose(ClockModel(off, dr).to_mocap(ClockModel(off, dr).to_robot(t)), t, atol=1e-12)
+    np.testing.assert_allclose(ClockModel(3.2, 4e-5).to_robot(t), [3.2, 4.20004, 103.204], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(ClockModel(-1.0, -2.5e-5).to_robot(t), [-1.0, -0.000025, 98.9975], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(ClockModel(3.2, 4e-5).to_mocap([3.2, 103.204]), [0.0, 100.0], rtol=0, atol=1e-12)
+
+
+def test_simulator_samples_the_robot_log_on_this_convention():
+    """The simulator's log ticks follow the same convention (it shares ClockModel): robot
+    samples at whole milliseconds of offset + (1 + drift) · [t0, t1]."""
+    t = robot_sample_times(ClockModel(2.0, 1e-4), 0.0, 10.0, 1000.0)
+    assert t[0] == 2.0 and t[-1] == pytest.approx(12.001, abs=1e-12) and len(t) == 10002
 
 
 @pytest.mark.parametrize("offset, drift, kw", [
@@ -106,6 +121,23 @@ def test_masked_ncc_matches_direct_pearson():
         assert r[i] == pytest.approx(np.corrcoef(a, b)[0, 1], abs=1e-9)
 
 
+def test_speed_signals_shifted_and_stretched_copy():
+    """A speed signal and its copy on a robot clock 0.8765 s ahead and 41 ppm fast, built by
+    hand (s_robot(offset + (1 + drift) t) = s_mocap(t)): the estimate is those numbers."""
+    rate = 200.0
+    t = np.arange(0, 120, 1 / rate)
+    rng = np.random.default_rng(7)
+    s = np.abs(CubicSpline(np.arange(-5, 130, 0.7), rng.normal(size=193))(t))
+    offset, drift = 0.8765, 41e-6
+    tr = np.arange(-3, 125, 1 / rate)
+    sr = np.interp((tr - offset) / (1 + drift), t, s)
+    res = estimate_clock_from_speeds(SpeedSignal(0.0, rate, s, np.ones(len(s), bool)),
+                                     SpeedSignal(-3.0, rate, sr, np.ones(len(sr), bool)))
+    assert res.offset == pytest.approx(offset, abs=2e-4)
+    assert res.drift == pytest.approx(drift, abs=2e-6)        # the sign of the drift matters
+    assert res.ok
+
+
 def test_speed_signals_shifted_copy():
     """A speed signal and its copy shifted by 1.2345 s on the other clock: the estimate is
     the shift, without FK."""
@@ -144,7 +176,7 @@ def test_resample_exact_for_linear_trajectories(offset, drift, a, b):
     q = np.column_stack([a + b * t_robot, a - 0.5 * b * t_robot])
     t_mocap = np.arange(0, 18, 1 / 240)
     out = resample_joints(t_robot, q, t_mocap, clock)
-    tr = clock.to_robot(t_mocap)
+    tr = offset + (1 + drift) * t_mocap                   # the convention, written out
     inside = (tr >= t_robot[0]) & (tr <= t_robot[-1])
     np.testing.assert_allclose(out[inside, 0], a + b * tr[inside], atol=1e-9)
     np.testing.assert_allclose(out[inside, 1], a - 0.5 * b * tr[inside], atol=1e-9)

@@ -2,7 +2,7 @@
 independent truths: rigid motions, Monte Carlo over parameters and over noise draws."""
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -10,6 +10,7 @@ from pipeline.geometry import make_transform
 from pipeline.identify import uncertainty as U
 from pipeline.identify.least_squares import Measurements, identify
 from pipeline.kinematics import tool_points
+from pipeline.kinematics.fk import tool_points_swarm
 from pipeline.io.models import load_model
 from strategies import robot_models
 from synthetic import perturbed
@@ -17,18 +18,48 @@ from synthetic import perturbed
 NOMINAL = load_model("panda").with_tool_points([[0.0, 0.0, 0.15]])
 
 
-@settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), n=st.integers(3, 40))
-def test_rigid_motion_basis_spans_every_small_rigid_motion(seed, n):
+def rigid_motions(p, t, w):
+    """δp = t + ω × p of points ``p`` (M, 3), written out here (independent of the module)."""
+    return (t + np.cross(w, p)).ravel()
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 40), shape=st.sampled_from(["general", "collinear"]))
+@example(seed=248, n=3, shape="general")     # failed once: a random vector that was 91 % rigid
+@example(seed=0, n=1, shape="general")
+@example(seed=1, n=2, shape="general")
+@example(seed=2, n=7, shape="collinear")
+def test_rigid_motion_basis_spans_exactly_the_small_rigid_motions(seed, n, shape):
+    """The basis spans every rigid motion of the points and nothing else, for every draw.
+
+    Not-rigid is tested without chance: a rigid motion keeps every distance to first order,
+    (p_i − p_j)·(δ_i − δ_j) = 0, so what the projection leaves of any displacement δ must be at
+    least |(p_i − p_j)·(δ_i − δ_j)| / (√2 ‖p_i − p_j‖) for every pair (the earlier version asked
+    a random δ to be ≥ 10 % non-rigid, which fails for ~0.4 % of the draws with n = 3, where only
+    3 of the 9 dimensions are not rigid)."""
     rng = np.random.default_rng(seed)
-    p = rng.uniform(-1, 1, (n, 3))
+    if shape == "collinear":
+        p = rng.uniform(-1, 1, 3) + rng.uniform(-1, 1, (n, 1)) * rng.uniform(-1, 1, 3)
+    else:
+        p = rng.uniform(-1, 1, (n, 3))
     Q = U.rigid_motion_basis(p)
-    assert np.allclose(Q.T @ Q, np.eye(6), atol=1e-10)
+    rank = np.linalg.matrix_rank(np.column_stack([rigid_motions(p, t, w) for t, w in np.eye(6).reshape(6, 2, 3)]))
+    assert Q.shape == (3 * n, rank)                                # 6, or 5 on a line, 3 for one point
+    assert np.allclose(Q.T @ Q, np.eye(rank), atol=1e-10)
     t, w = rng.normal(size=3), rng.normal(size=3)
-    dp = (t + np.cross(w, p)).ravel()
-    assert np.linalg.norm(dp - Q @ (Q.T @ dp)) < 1e-9 * np.linalg.norm(dp)
-    other = rng.normal(size=3 * n)                 # a general displacement is not all rigid
-    assert np.linalg.norm(other - Q @ (Q.T @ other)) > 0.1 * np.linalg.norm(other)
+    dp = rigid_motions(p, t, w)
+    assert np.linalg.norm(dp - Q @ (Q.T @ dp)) <= 1e-9 * np.linalg.norm(dp)
+    other = rng.normal(size=3 * n)
+    left = other - Q @ (Q.T @ other)
+    o = other.reshape(n, 3)
+    i, j = np.triu_indices(n, 1)
+    if len(i):
+        dist = np.linalg.norm(p[i] - p[j], axis=1)
+        stretch = np.abs(np.einsum("ij,ij->i", p[i] - p[j], o[i] - o[j])) / (np.sqrt(2) * dist)
+        assert np.linalg.norm(left) >= stretch.max() * (1 - 1e-9) - 1e-12
+    # what is left is not rigid: no rigid motion of the points is in it
+    for t_, w_ in np.eye(6).reshape(6, 2, 3):
+        assert abs(rigid_motions(p, t_, w_) @ left) < 1e-9 * (1 + np.linalg.norm(p))
 
 
 @settings(max_examples=15, deadline=None)
@@ -44,12 +75,10 @@ def test_prediction_sigma_matches_monte_carlo_over_parameters(model, seed):
     x0 = model.parameter_vector()
     draws = rng.multivariate_normal(np.zeros(len(names)), cov, 2000)
     p0 = tool_points(model, q).reshape(-1, 3)
-    sq = []
-    for d in draws:
-        x = x0.copy()
-        x[idx] += d
-        sq.append(np.sum((tool_points(model.with_parameter_vector(x), q).reshape(-1, 3) - p0) ** 2) / len(p0))
-    mc = np.sqrt(np.mean(sq))
+    X = np.tile(x0, (len(draws), 1))
+    X[:, idx] += draws
+    P = tool_points_swarm(model, q, X).reshape(len(draws), -1, 3)   # FK of every draw at once
+    mc = np.sqrt(np.mean(np.sum((P - p0) ** 2, axis=-1)))
     assert U.prediction_sigma(model, names, cov, q) == pytest.approx(mc, rel=0.1)
 
 

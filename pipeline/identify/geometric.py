@@ -35,7 +35,7 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.geometry import (Circle, fit_circle, invert_transform, make_transform, orthonormal_basis,
-                               rotation_aligning, transform_points, unit)
+                               rotate_about_axis, rotation_aligning, transform_points, unit, wrap_angle)
 from pipeline.kinematics.dh import AxesToDH, convert, dh_from_axes, dh_transform, to_standard
 from pipeline.kinematics.fk import fk_last, frames
 from pipeline.kinematics.model import RobotModel
@@ -216,10 +216,6 @@ class GeometricDiagnostics:
 
 
 # --------------------------------------------------------------------------- 1. axis fit
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
 def _orient(circle: Circle, p: np.ndarray, q: np.ndarray) -> tuple[Circle, np.ndarray]:
     """Sign the circle normal by the right-hand rule with increasing ``q``; return it and the
     tangential residuals (m) of the points against the recorded angle.
@@ -236,7 +232,7 @@ def _orient(circle: Circle, p: np.ndarray, q: np.ndarray) -> tuple[Circle, np.nd
         flip = np.array([1, 1, 1, -1, -1, -1, 1.0])
         circle = replace(circle, normal=-circle.normal, covariance=flip[:, None] * circle.covariance * flip)
         phi, z_pos = -phi, np.conj(z_neg)
-    return circle, circle.radius * _wrap(phi - q - np.angle(z_pos))
+    return circle, circle.radius * wrap_angle(phi - q - np.angle(z_pos))
 
 
 def _inverse_variance(values: np.ndarray, var: np.ndarray) -> tuple[np.ndarray, float]:
@@ -344,12 +340,8 @@ def _rotate_about_lines(p: np.ndarray, q: np.ndarray, axis_points: np.ndarray,
     p = np.array(p, dtype=float)
     q = np.asarray(q, dtype=float)
     for j in range(q.shape[-1]):
-        a = axis_directions[j]
         c = axis_points[j] if translate else np.zeros(3)
-        ang = -q[..., j][..., None]
-        v = p - c
-        p = c + (v * np.cos(ang) + np.cross(a, v) * np.sin(ang)
-                 + a * (v @ a)[..., None] * (1 - np.cos(ang)))
+        p = c + rotate_about_axis(p - c, axis_directions[j], -q[..., j])
     return p
 
 

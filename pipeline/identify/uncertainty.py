@@ -24,17 +24,30 @@ def evaluation_configurations(model: RobotModel, n: int = N_CONFIGURATIONS) -> n
     return model.random_configurations(n, rng=SEED)
 
 
+RANK_RTOL = 1e-10             # relative size below which a rigid-motion direction moves no point
+
+
 def rigid_motion_basis(points: np.ndarray) -> np.ndarray:
-    """``(3M, 6)`` orthonormal basis of the small rigid motions of ``points`` ``(M, 3)``:
-    ``δp = t + ω × p`` (translation t, rotation ω)."""
+    """``(3M, r)`` orthonormal basis of the small rigid motions of ``points`` ``(M, 3)``:
+    ``δp = t + ω × p`` (translation t, rotation ω). ``r = 6`` for three or more non-collinear
+    points; collinear points (a rotation about their line moves none of them) give ``r = 5``,
+    a single point (or coincident ones) ``r = 3`` — the basis spans exactly the motions the
+    points can make, never a direction outside them."""
     p = np.asarray(points, float)
     A = np.zeros((len(p), 3, 6))
     A[:, :, :3] = np.eye(3)
     A[:, 0, 4], A[:, 0, 5] = p[:, 2], -p[:, 1]      # (ω × p)_x = ω_y p_z − ω_z p_y
     A[:, 1, 3], A[:, 1, 5] = -p[:, 2], p[:, 0]
     A[:, 2, 3], A[:, 2, 4] = p[:, 1], -p[:, 0]
-    Q, _ = np.linalg.qr(A.reshape(-1, 6))
-    return Q
+    A = A.reshape(-1, 6)
+    Q, R = np.linalg.qr(A)
+    diag = np.abs(np.diag(R))
+    if diag.min() > RANK_RTOL * diag.max():
+        return Q
+    # rank-deficient (QR's extra columns would be arbitrary directions): the left singular
+    # vectors of the non-zero singular values span the motions exactly
+    U_, s, _ = np.linalg.svd(A, full_matrices=False)
+    return U_[:, s > RANK_RTOL * s[0]]
 
 
 def prediction_sigma(model: RobotModel, names: list[str], cov: np.ndarray, q: np.ndarray,

@@ -1,12 +1,22 @@
 """Validation (METHOD.md §6): per-sample position errors ‖e_p‖ [4.3] and the statistics of the
-thesis tables."""
+thesis tables.
+
+Layering inside :mod:`pipeline.identify`: validation sits above the least-squares
+identification (it refits tool points with it, :func:`scored_model`); what both need — the
+socket centres — lives below both, in :mod:`pipeline.identify.sockets`.
+"""
 from __future__ import annotations
 
 import numpy as np
 
 from pipeline.geometry import fit_rigid_transform
+from pipeline.identify.least_squares import Measurements, identify
+from pipeline.identify.sockets import socket_centres
 from pipeline.kinematics import tool_points
 from pipeline.kinematics.model import RobotModel
+
+__all__ = ["predicted_points", "mocap_errors", "scored_model", "closed_chain_errors", "socket_centres",
+           "distance_errors", "error_stats", "repetition_stats", "joint_coverage"]
 
 
 def predicted_points(model: RobotModel, q: np.ndarray) -> np.ndarray:
@@ -33,7 +43,6 @@ def scored_model(model: RobotModel, q: np.ndarray, meas: np.ndarray, align: bool
     if align:
         model = _registered(model, q, meas)
     if fit_tool:
-        from pipeline.identify.least_squares import Measurements, identify
         fix = [nm for nm in model.parameter_names() if not nm.startswith("tool") and not (align and nm.startswith("base_"))]
         model = identify(model, Measurements(q, points=meas), fix=fix, identify_base=align).model
     return model
@@ -53,13 +62,6 @@ def closed_chain_errors(model: RobotModel, q: np.ndarray, socket: np.ndarray) ->
     p = predicted_points(model, q)[:, 0]
     _, index = np.unique(np.asarray(socket), return_inverse=True)     # any socket labels
     return np.linalg.norm(p - socket_centres(p, index)[index], axis=1)
-
-
-def socket_centres(points: np.ndarray, socket: np.ndarray) -> np.ndarray:
-    """``(S, 3)`` each socket's centre: the mean of its predicted ball positions ``points``
-    ``(N, 3)`` (the centre :func:`closed_chain_errors` measures the spread around)."""
-    socket = np.asarray(socket)
-    return np.array([points[socket == s].mean(axis=0) for s in range(int(socket.max()) + 1)])
 
 
 def distance_errors(centres: np.ndarray, distances) -> list[dict[str, float]]:

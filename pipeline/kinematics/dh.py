@@ -1,7 +1,9 @@
 """DH transforms, standard ↔ modified conversion, and DH parameters from joint-axis lines.
 
-:func:`dh_from_axes` is the geometric method of METHOD.md §4 [2.1–2.5]; the URDF importer and
-the geometric identification both use it.
+:func:`dh_step` is the one implementation of the DH link transform [2.17] / [1.1]: forward
+kinematics (:mod:`pipeline.kinematics.fk`), the closed-form AUBO IK and every single 4×4 link
+matrix (:func:`dh_transform`) use it. :func:`dh_from_axes` is the geometric method of
+METHOD.md §4 [2.1–2.5]; the URDF importer and the geometric identification both use it.
 """
 from __future__ import annotations
 
@@ -29,11 +31,49 @@ def trans(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> np.ndarray:
     return T
 
 
-def dh_transform(convention: str, a: float, alpha: float, d: float, theta: float) -> np.ndarray:
-    """Single-joint transform ^{i-1}T_i [2.17] / [1.1] (joint variable already added)."""
+def dh_step(convention: str, prismatic: bool, a, alpha, d, theta, q, x, y, z, o):
+    """The DH link transform ``^{i-1}T_i`` [2.17] / [1.1] applied to a frame: given the axes
+    ``x, y, z`` and origin ``o`` of frame i−1 in the world as ``(3, ...)`` columns, returns those
+    of frame i. ``q`` adds to ``theta`` (revolute) or to ``d`` (prismatic); the parameters are
+    scalars or arrays broadcasting with the columns' trailing shape (one model per column, e.g.
+    a whole particle swarm at once).
+
+    Standard ``Rz(θ) Tz(d) Tx(a) Rx(α)`` and modified ``Rx(α) Tx(a) Rz(θ) Tz(d)`` are written
+    as a handful of vector multiply-adds on the columns (no 4×4 products on the hot path)."""
+    th = theta + (0.0 if prismatic else q)
+    dd = d + (q if prismatic else 0.0)
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    ct = np.cos(th)
+    st = np.sin(th)
     if convention == "standard_dh":
-        return rot_z(theta) @ trans(z=d) @ trans(x=a) @ rot_x(alpha)
-    return rot_x(alpha) @ trans(x=a) @ rot_z(theta) @ trans(z=d)
+        # Rz(th) Tz(d) Tx(a) Rx(alpha)
+        x1 = ct * x + st * y
+        y1 = ct * y - st * x
+        o1 = o + dd * z + a * x1
+        return x1, ca * y1 + sa * z, ca * z - sa * y1, o1
+    # modified: Rx(alpha) Tx(a) Rz(th) Tz(d)
+    y1 = ca * y + sa * z
+    z1 = ca * z - sa * y
+    o1 = o + a * x
+    x2 = ct * x + st * y1
+    y2 = ct * y1 - st * x
+    return x2, y2, z1, o1 + dd * z1
+
+
+def dh_transform(convention: str, a, alpha, d, theta, q=0.0, prismatic: bool = False) -> np.ndarray:
+    """Link transform(s) ``^{i-1}T_i`` [2.17] / [1.1] as 4×4 matrices ``(..., 4, 4)``: the
+    parameters (and the joint variable ``q``, added to θ or, ``prismatic``, to d) broadcast
+    together. :func:`dh_step` applied to the identity frame, so it is the very transform the
+    forward kinematics composes."""
+    shape = np.broadcast(a, alpha, d, theta, q).shape
+    eye = np.eye(3).reshape(3, 3, *(1,) * len(shape))
+    cols = dh_step(convention, prismatic, a, alpha, d, theta, q,
+                   *(np.broadcast_to(eye[c], (3,) + shape) for c in range(3)), np.zeros((3,) + shape))
+    T = np.zeros(shape + (4, 4))
+    for c, v in enumerate(cols):
+        T[..., :3, c] = np.moveaxis(np.broadcast_to(v, (3,) + shape), 0, -1)
+    T[..., 3, 3] = 1.0
+    return T
 
 
 # --------------------------------------------------------------------------- conversion

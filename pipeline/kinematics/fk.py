@@ -1,8 +1,9 @@
 """Batched forward kinematics [2.13–2.17, 1.1, 4.2], vectorised over samples.
 
 Frames are propagated as four component-major ``(3, N)`` arrays (x, y, z axes and origin, in
-the world frame) so each joint costs a handful of contiguous vector multiply-adds; there is no
-Python loop over samples, only over the (few) joints.
+the world frame) by the one DH link transform :func:`pipeline.kinematics.dh.dh_step`, so each
+joint costs a handful of contiguous vector multiply-adds; there is no Python loop over
+samples, only over the (few) joints.
 """
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from pipeline.kinematics.dh import dh_step
 from pipeline.kinematics.model import RobotModel
 
 
@@ -41,31 +43,8 @@ def as_joint_array(model: RobotModel, q) -> np.ndarray:
 
 def _step(model: RobotModel, i: int, qi: np.ndarray, x, y, z, o):
     """Apply joint i's transform to the frame (x, y, z, o); returns the next frame."""
-    return _dh_step(model.convention, model.joint_types[i] == "prismatic", model.a[i],
-                    model.alpha[i], model.d[i], model.theta[i], qi, x, y, z, o)
-
-
-def _dh_step(convention: str, prismatic: bool, a, alpha, d, theta, qi, x, y, z, o):
-    """One joint transform on ``(3, M)`` frame columns; parameters are scalars or ``(M,)``
-    arrays (one model per sample, used to evaluate a whole particle swarm at once)."""
-    th = theta + (0.0 if prismatic else qi)
-    dd = d + (qi if prismatic else 0.0)
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    ct = np.cos(th)
-    st = np.sin(th)
-    if convention == "standard_dh":
-        # Rz(th) Tz(d) Tx(a) Rx(alpha)
-        x1 = ct * x + st * y
-        y1 = ct * y - st * x
-        o1 = o + dd * z + a * x1
-        return x1, ca * y1 + sa * z, ca * z - sa * y1, o1
-    # modified: Rx(alpha) Tx(a) Rz(th) Tz(d)
-    y1 = ca * y + sa * z
-    z1 = ca * z - sa * y
-    o1 = o + a * x
-    x2 = ct * x + st * y1
-    y2 = ct * y1 - st * x
-    return x2, y2, z1, o1 + dd * z1
+    return dh_step(model.convention, model.joint_types[i] == "prismatic", model.a[i],
+                   model.alpha[i], model.d[i], model.theta[i], qi, x, y, z, o)
 
 
 def tool_points_swarm(model: RobotModel, q, X: np.ndarray) -> np.ndarray:
@@ -84,8 +63,8 @@ def tool_points_swarm(model: RobotModel, q, X: np.ndarray) -> np.ndarray:
     f = tuple(rep(R[:, :, c].T) for c in range(3)) + (rep(X[:, -6:-3].T),)
     qq = np.tile(q, (S, 1))
     for i in range(n):
-        f = _dh_step(model.convention, model.joint_types[i] == "prismatic", rep(dh[:, i, 0]),
-                     rep(dh[:, i, 1]), rep(dh[:, i, 2]), rep(dh[:, i, 3]), qq[:, i], *f)
+        f = dh_step(model.convention, model.joint_types[i] == "prismatic", rep(dh[:, i, 0]),
+                    rep(dh[:, i, 1]), rep(dh[:, i, 2]), rep(dh[:, i, 3]), qq[:, i], *f)
     x, y, z, o = (c.reshape(3, S, N) for c in f)
     p = (o[:, :, :, None] + tool[:, None, :, 0] * x[..., None] + tool[:, None, :, 1] * y[..., None]
          + tool[:, None, :, 2] * z[..., None])  # (3, S, N, k)

@@ -35,11 +35,15 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pipeline.geometry import invert_transform
+from pipeline.geometry import TWO_PI, invert_transform, wrap_angle
+from pipeline.kinematics.dh import dh_transform
 from pipeline.kinematics.fk import fk
 from pipeline.kinematics.model import RobotModel
+from pipeline.kinematics.pose_error import pose_error, pose_errors
 
-TWO_PI = 2.0 * np.pi
+__all__ = ["IKResult", "ik", "check_structure", "equivalent_near", "nearest_solution", "follow_path",
+           "singularity_measures", "pose_errors", "wrap_angle", "N_BRANCHES", "BRANCH_SIGNS"]
+
 N_BRANCHES = 8
 #: (shoulder, wrist, elbow) sign of each branch; branch k has bits (k & 1, k & 2, k & 4).
 BRANCH_SIGNS = np.array([[1 - 2 * ((k >> b) & 1) for b in range(3)] for k in range(N_BRANCHES)], float)
@@ -100,39 +104,12 @@ def check_structure(model: RobotModel, tol: float = 1e-9) -> None:
             t != "revolute" for t in model.joint_types):
         raise ValueError(f"{model.name}: closed-form AUBO IK needs a 6R modified-DH model")
     bad = []
-    if np.abs(np.angle(np.exp(1j * (model.alpha - AUBO_ALPHA)))).max() > tol:
+    if np.abs(wrap_angle(model.alpha - AUBO_ALPHA)).max() > tol:
         bad.append(f"alpha = {np.round(np.degrees(model.alpha), 6).tolist()} deg")
     if np.abs(model.a[[0, 1, 4, 5]]).max() > tol or np.abs(model.d[[2, 3]]).max() > tol:
         bad.append("a_0, a_1, a_4, a_5, d_3, d_4 must be 0")
     if bad:
         raise ValueError(f"{model.name}: not an AUBO-i5-type chain ({'; '.join(bad)})")
-
-
-def wrap_angle(x: np.ndarray) -> np.ndarray:
-    """Angles wrapped into [−π, π)."""
-    return (np.asarray(x, float) + np.pi) % TWO_PI - np.pi
-
-
-def _mdh(alpha: float, a: float, t: np.ndarray, d: float) -> np.ndarray:
-    """Batched modified-DH link transform ``Rx(α) Tx(a) Rz(t) Tz(d)`` [1.1], ``t`` any shape."""
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    ct, st = np.cos(t), np.sin(t)
-    T = np.zeros(np.shape(t) + (4, 4))
-    T[..., 0, 0], T[..., 0, 1], T[..., 0, 3] = ct, -st, a
-    T[..., 1, 0], T[..., 1, 1], T[..., 1, 2], T[..., 1, 3] = st * ca, ct * ca, -sa, -sa * d
-    T[..., 2, 0], T[..., 2, 1], T[..., 2, 2], T[..., 2, 3] = st * sa, ct * sa, ca, ca * d
-    T[..., 3, 3] = 1.0
-    return T
-
-
-def pose_errors(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Position (m) and rotation-angle (rad) differences of transform stacks (broadcast).
-
-    The angle is ``2 asin(‖R_a − R_b‖_F / √8)``, exact and accurate for tiny angles (unlike
-    ``acos`` of the trace)."""
-    dp = np.linalg.norm(T_a[..., :3, 3] - T_b[..., :3, 3], axis=-1)
-    fro = np.linalg.norm(T_a[..., :3, :3] - T_b[..., :3, :3], axis=(-2, -1))
-    return dp, 2.0 * np.arcsin(np.minimum(fro / np.sqrt(8.0), 1.0))
 
 
 def _into_limits(q: np.ndarray, model: RobotModel) -> np.ndarray:
@@ -189,9 +166,9 @@ def _ik(model: RobotModel, T: np.ndarray, q6_singular, tol: float, tol_singular:
     t6 = np.where(singular5, t6_ref, np.arctan2(wr * zo, -wr * zn))
 
     # 4. planar 3R chain of joints 2–4
-    T01 = _mdh(al[0], a[0], t1, d[0])
-    T46 = _mdh(al[4], a[4], t5, d[4]) @ _mdh(al[5], a[5], t6, d[5])
-    M = _mdh(-al[1], 0.0, np.zeros(1), 0.0)[0] @ invert_transform(T01) @ Tb[:, None] @ invert_transform(T46)
+    T01 = dh_transform("modified_dh", a[0], al[0], d[0], t1)                  # [1.1], batched
+    T46 = dh_transform("modified_dh", a[4], al[4], d[4], t5) @ dh_transform("modified_dh", a[5], al[5], d[5], t6)
+    M = dh_transform("modified_dh", 0.0, -al[1], 0.0, 0.0) @ invert_transform(T01) @ Tb[:, None] @ invert_transform(T46)
     x, y = M[..., 0, 3], M[..., 1, 3]
     c3 = (x ** 2 + y ** 2 - a[2] ** 2 - a[3] ** 2) / (2.0 * a[2] * a[3])
     c3 = np.where(np.abs(c3) - 1.0 < REACH_SLACK, np.clip(c3, -1.0, 1.0), np.nan)
@@ -231,15 +208,10 @@ def _polish(model: RobotModel, q: np.ndarray, target: np.ndarray, iters: int = 3
     1e-9 FK check; two damped Newton steps from it recover the pose to round-off. A step is
     kept only where it reduces the error.
     """
-    from scipy.spatial.transform import Rotation
-
     from pipeline.kinematics.jacobian import frame_jacobian
 
-    def err(qq):
-        Tq = fk(model, qq)
-        dp = target[:, :3, 3] - Tq[:, :3, 3]
-        dw = Rotation.from_matrix(target[:, :3, :3] @ np.swapaxes(Tq[:, :3, :3], 1, 2)).as_rotvec()
-        return np.concatenate([dp, dw], axis=1)
+    def err(qq):                                 # [4.3, 4.4] of the target against FK
+        return np.concatenate(pose_error(target, fk(model, qq)), axis=1)
 
     e = err(q)
     for _ in range(iters):

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from pipeline.geometry import skew
 from pipeline.kinematics.fk import Frames, as_joint_array, frames
 from pipeline.kinematics.model import RobotModel
 
@@ -68,7 +69,7 @@ def so3_left_jacobian(phi: np.ndarray) -> np.ndarray:
     """Left Jacobian of SO(3) at rotation vector ``phi``: ``exp(φ+δ) ≈ exp(J_l δ) exp(φ)``."""
     phi = np.asarray(phi, dtype=float)
     th = np.linalg.norm(phi)
-    K = np.array([[0, -phi[2], phi[1]], [phi[2], 0, -phi[0]], [-phi[1], phi[0], 0]])
+    K = skew(phi)
     if th < 1e-6:
         return np.eye(3) + 0.5 * K + K @ K / 6.0
     return np.eye(3) + (1 - np.cos(th)) / th**2 * K + (th - np.sin(th)) / th**3 * (K @ K)
@@ -114,10 +115,5 @@ def identification_jacobian(model: RobotModel, q) -> tuple[np.ndarray, np.ndarra
     rv = Rotation.from_matrix(model.T_world_base[:3, :3]).as_rotvec()
     Jl = so3_left_jacobian(rv)
     J[..., P - 6: P - 3] = np.eye(3)
-    v = p - t  # R p_b
-    skew_v = np.zeros(v.shape + (3,))
-    skew_v[..., 0, 1], skew_v[..., 0, 2] = -v[..., 2], v[..., 1]
-    skew_v[..., 1, 0], skew_v[..., 1, 2] = v[..., 2], -v[..., 0]
-    skew_v[..., 2, 0], skew_v[..., 2, 1] = -v[..., 1], v[..., 0]
-    J[..., P - 3:] = -skew_v @ Jl
+    J[..., P - 3:] = -skew(p - t) @ Jl                  # p − t = R p_b
     return p, J

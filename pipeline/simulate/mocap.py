@@ -64,14 +64,6 @@ def spans_mask(n_frames: int, n_markers: int, spans) -> np.ndarray:
     return (np.cumsum(diff[:, :-1], axis=1) > 0).T
 
 
-def fit_rigid_body(layout: np.ndarray, measured: np.ndarray, visible: np.ndarray):
-    """Batched weighted Kabsch fit of ``layout`` (k, 3) to ``measured`` (F, k, 3) using the
-    ``visible`` (F, k) markers (:func:`pipeline.geometry.fit_rigid_transforms`). Returns
-    ``(R, t, valid)``: ``R`` (F, 3, 3), ``t`` (F, 3) with ``measured ≈ R layout + t``; ``valid``
-    where at least 3 markers were seen."""
-    return fit_rigid_transforms(layout, measured, visible)
-
-
 def _swap_events(body: RigidBody, n_frames: int, cfg: Mocap, fps: float, rng) -> list[Event]:
     k = len(body.marker_names)
     out = []
@@ -107,7 +99,8 @@ def simulate_take(bodies: list[RigidBody], true_world: list[np.ndarray], occlusi
         measured = true + rng.normal(0.0, cfg.noise_sigma, true.shape)
         gaps = gap_spans(F, k, rate, cfg.occlusion.mean_duration_s, fps, rng)
         hidden = spans_mask(F, k, gaps)
-        R, t, valid = fit_rigid_body(body.layout, measured, ~hidden)
+        # Motive's solve: batched Kabsch of the layout to the visible markers (measured ≈ R layout + t)
+        R, t, valid = fit_rigid_transforms(body.layout, measured, ~hidden)
         expected = np.einsum("fij,kj->fki", R, body.layout) + t[:, None]
         err = np.linalg.norm(measured - expected, axis=2)
         seen = ~hidden & valid[:, None]

@@ -1,4 +1,5 @@
-"""Per-session stages (DESIGN.md §2): ingest, clock sync, marker cleaning, base frames,
-segmentation. ``sync``, ``clean``, ``base`` and ``segment`` are pure functions (arrays in,
-arrays and dataclasses out, no I/O); ``session`` wires them to the catalog. See
+"""The maths of the per-session stages (DESIGN.md §2), part of the functional core: clock sync,
+marker cleaning, base frames, segmentation, and their one low-pass filter (``filters``). Pure
+functions — arrays in, arrays and dataclasses out, no I/O, no pandas; the task layer
+(:mod:`pipeline.tasks`) reads the recordings, calls them and writes ``processed/``. See
 ``docs/stages.md``."""

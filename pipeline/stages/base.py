@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from pipeline.geometry import (closest_points_of_lines, fit_rigid_transforms, invert_transform, make_transform, rodrigues,
-                               transform_points, unit)
+from pipeline.geometry import (closest_points_of_lines, fit_planes, fit_rigid_transforms, invert_transform, make_transform,
+                               quat_to_matrix, rodrigues, rotation_angle, rotation_log, transform_points, unit)
 from pipeline.stages.clean import lowpass
 
 __all__ = ["PLANE_MARKERS", "HOLE_MARKERS", "BASE_MARKERS", "BaseFrames", "base_frames", "plate_frames",
@@ -87,13 +87,7 @@ def _stack(markers: Mapping[str, np.ndarray], names) -> np.ndarray:
 def _plate(plane: np.ndarray, holes: np.ndarray, b: float, up: np.ndarray):
     """[3.1–3.3] on stacks: ``plane`` ``(N, 4, 3)`` (NaN rows = missing), ``holes``
     ``(N, 2, 3)``. Returns ``T_world_base`` ``(N, 4, 4)``, plane rms, number of plane markers."""
-    seen = np.isfinite(plane).all(axis=2)                      # (N, 4)
-    n_seen = seen.sum(axis=1)
-    w = seen.astype(float)
-    centroid = np.einsum("nk,nkj->nj", w, np.where(seen[..., None], plane, 0.0)) / np.maximum(n_seen, 1)[:, None]
-    centred = np.where(seen[..., None], plane - centroid[:, None], 0.0)   # missing rows → 0
-    _, s, vt = np.linalg.svd(centred)                          # batched SVD [2.6–2.12]
-    z0 = vt[:, 2, :]
+    centroid, z0, s, n_seen = fit_planes(plane)                # batched SVD planes [2.6–2.12]
     z0 = np.where((z0 @ up)[:, None] < 0, -z0, z0)             # away from the floor
     y = holes[:, 1] - holes[:, 0]                              # M3 → M4
     y0 = y - np.einsum("nj,nj->n", y, z0)[:, None] * z0
@@ -108,15 +102,6 @@ def _plate(plane: np.ndarray, holes: np.ndarray, b: float, up: np.ndarray):
     rms = np.where(n_seen >= 4, s[:, 2] / 2.0, 0.0)
     rms[~ok] = np.nan
     return T, rms, n_seen
-
-
-def _kabsch(layout: np.ndarray, measured: np.ndarray, seen: np.ndarray):
-    """``T`` ``(N, 4, 4)`` of the layout frame in the world per sample (batched Kabsch,
-    :func:`pipeline.geometry.fit_rigid_transforms`); NaN with fewer than 3 usable markers."""
-    R, t, valid = fit_rigid_transforms(layout, measured, seen)
-    T = make_transform(R, t)
-    T[~valid] = np.nan
-    return T
 
 
 def learn_layout(T_base_world: np.ndarray, markers: np.ndarray) -> np.ndarray:
@@ -134,8 +119,12 @@ def rigid_frames(layout_base: np.ndarray, markers: np.ndarray) -> np.ndarray:
     sample needs ≥ 3 non-collinear seen markers, else NaN)."""
     layout_base = np.asarray(layout_base, float)
     markers = np.asarray(markers, float)
-    seen = np.isfinite(markers).all(axis=2) & np.isfinite(layout_base).all(axis=1)[None]
-    return _invert(_kabsch(layout_base, markers, seen))
+    known = np.isfinite(layout_base).all(axis=1)
+    seen = np.isfinite(markers).all(axis=2) & known[None]
+    R, t, valid = fit_rigid_transforms(np.where(known[:, None], layout_base, 0.0), markers, seen)  # batched Kabsch
+    T_world_base = make_transform(R, t)
+    T_world_base[~valid] = np.nan
+    return _invert(T_world_base)
 
 
 def plate_frames(markers: Mapping[str, np.ndarray], b: float = 0.0, up: np.ndarray = Z_UP,
@@ -263,7 +252,7 @@ def body_poses(quat_xyzw: np.ndarray, position: np.ndarray) -> np.ndarray:
     ok = np.isfinite(quat_xyzw).all(axis=1) & np.isfinite(position).all(axis=1)
     T = np.full((len(position), 4, 4), np.nan)
     if ok.any():
-        T[ok] = make_transform(Rotation.from_quat(quat_xyzw[ok]).as_matrix(), position[ok])
+        T[ok] = make_transform(quat_to_matrix(quat_xyzw[ok]), position[ok])
     return T
 
 
@@ -287,7 +276,7 @@ def smooth_frames(T_base_world: np.ndarray, rate: float, cutoff_hz: float, order
         return T
     R_ref = T[np.flatnonzero(ok)[0], :3, :3]
     x = np.full((len(T), 6), np.nan)
-    x[ok, :3] = Rotation.from_matrix(T[ok, :3, :3] @ R_ref.T).as_rotvec()
+    x[ok, :3] = rotation_log(T[ok, :3, :3] @ R_ref.T)
     x[ok, 3:] = T[ok, :3, 3]
     x = lowpass(x, rate, cutoff_hz, order)
     T[ok] = make_transform(Rotation.from_rotvec(x[ok, :3]).as_matrix() @ R_ref, x[ok, 3:])
@@ -298,11 +287,9 @@ def frame_errors(T_est_base_world: np.ndarray, T_true_world_base: np.ndarray,
                  point: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Per-sample error of estimated base frames against true ones: position error (m) of the
     base origin (or of ``point``, base coordinates) and rotation angle (rad) of
-    ``T_base_world_est · T_world_base_true`` (identity when exact)."""
+    ``T_base_world_est · T_world_base_true`` (identity when exact; :func:`rotation_angle`, NaN
+    for undefined frames)."""
     E = np.asarray(T_est_base_world, float) @ np.asarray(T_true_world_base, float)
     p = np.zeros(3) if point is None else np.asarray(point, float)
     dp = np.linalg.norm(transform_points(E, p) - p, axis=-1)
-    R = E[:, :3, :3]
-    sin2 = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
-    cos2 = np.trace(R, axis1=1, axis2=2) - 1                 # atan2: exact near 0 and near π
-    return dp, np.arctan2(np.linalg.norm(sin2, axis=1), cos2)
+    return dp, rotation_angle(E[..., :3, :3])

@@ -37,9 +37,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.geometry import lstsq
 from numpy.lib.stride_tricks import sliding_window_view
-from scipy.signal import butter, filtfilt
+
+from pipeline.stages.filters import zero_phase_lowpass
 
 __all__ = [
     "REASONS", "CleanParams", "CleanEvent", "CleanReport", "CleanResult", "clean_markers",
@@ -302,37 +302,9 @@ def velocity_spikes(x: np.ndarray, params: CleanParams = CleanParams()) -> tuple
 
 
 # --------------------------------------------------------------------------- low-pass
-def zero_phase_lowpass(x: np.ndarray, rate: float, cutoff_hz: float, order: int = 2) -> np.ndarray:
-    """Zero-phase Butterworth low-pass of finite data along axis 0 (``filtfilt``).
-
-    The ends are padded by odd reflection about a straight line fitted to the first / last
-    ``rate / cutoff`` samples: a slope at the end passes undistorted (as with filtfilt's odd
-    padding) while the end samples are averaged like the others (odd padding about the end
-    sample itself would pin it to its noisy value). Fewer than 8 samples are returned as is.
-    """
-    if not 0 < cutoff_hz < 0.5 * rate:
-        raise ValueError(f"lowpass: cutoff {cutoff_hz} Hz must be in (0, {0.5 * rate}) Hz")
-    x = np.asarray(x, float)
-    n = len(x)
-    if n < 8:
-        return x.copy()
-    b, a = butter(order, cutoff_hz / (0.5 * rate))
-    P = min(n - 1, int(np.ceil(3 * rate / cutoff_hz)))
-    L = min(n, max(8, int(np.ceil(rate / cutoff_hz))))
-    A = np.column_stack([np.ones(L), np.arange(L, dtype=float)])
-
-    def anchor(seg):                                # the line's value at the end sample
-        coef = lstsq(A, seg.reshape(L, -1))
-        return coef[0].reshape(seg.shape[1:])
-
-    first, last = anchor(x[:L]), anchor(x[::-1][:L])
-    padded = np.concatenate([2 * first - x[P:0:-1], x, 2 * last - x[-2:-P - 2:-1]], axis=0)
-    return filtfilt(b, a, padded, axis=0, padlen=0)[P:P + n]
-
-
 def lowpass(x: np.ndarray, rate: float, cutoff_hz: float, order: int = 2) -> np.ndarray:
-    """:func:`zero_phase_lowpass` applied to each finite run of ``x`` (``(N,)`` or ``(N, d)``)
-    separately; NaN stays NaN."""
+    """:func:`pipeline.stages.filters.zero_phase_lowpass` (ends padded about a fitted line)
+    applied to each finite run of ``x`` (``(N,)`` or ``(N, d)``) separately; NaN stays NaN."""
     if not 0 < cutoff_hz < 0.5 * rate:
         raise ValueError(f"lowpass: cutoff {cutoff_hz} Hz must be in (0, {0.5 * rate}) Hz")
     x = np.array(x, dtype=float)

@@ -14,25 +14,25 @@
 - R/G sessions: :func:`static_segments` — the static windows, found by
   :func:`pipeline.stages.clean.static_windows` (one implementation for both stages).
 
-Both return tidy tables (:func:`segments_table`): one row per segment with ``segment, joint,
+Both give tidy tables (:func:`segment_columns`): one row per segment with ``segment, joint,
 start_time, end_time, start_index, end_index, q_start, q_end, arc, duration``; indices are
 into the given samples, ``end_index`` exclusive, times those of the first and last sample.
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
-import pandas as pd
 
 from pipeline.stages.clean import Window, adjust_edges, central_speed, half_width, runs, static_windows
 
 __all__ = ["Segment", "SegmentParams", "joint_segments", "longest_per_joint", "static_segments",
-           "segments_table", "SEGMENT_COLUMNS"]
+           "segment_columns", "SEGMENT_COLUMNS", "nearest_candidates", "shortfall"]
 
 SEGMENT_COLUMNS = ["segment", "joint", "start_time", "end_time", "start_index", "end_index",
                    "q_start", "q_end", "arc", "duration"]
+_INTEGER_COLUMNS = ("segment", "joint", "start_index", "end_index")
 
 
 @dataclass(frozen=True)
@@ -121,6 +121,39 @@ def longest_per_joint(segments: Sequence[Segment]) -> list[Segment]:
     return [best[j] for j in sorted(best)]
 
 
+def nearest_candidates(t: np.ndarray, q: np.ndarray, params: SegmentParams = SegmentParams()) -> dict[int, Segment]:
+    """Per joint, the single-joint motion closest to a segment — the largest
+    ``min(arc / min_arc, duration / min_duration)`` among what :func:`joint_segments` finds
+    with ``min_arc`` and ``min_duration`` off: what a C session that yields no segment for a
+    joint recorded instead (a sweep too small, a transfer too short)."""
+    relaxed = replace(params, min_arc=0.0, min_duration=0.0)
+    score = lambda s: min(s.arc / max(params.min_arc, 1e-12), s.duration / max(params.min_duration, 1e-12))
+    best: dict[int, Segment] = {}
+    for s in joint_segments(t, q, relaxed):
+        if s.joint not in best or score(s) > score(best[s.joint]):
+            best[s.joint] = s
+    return best
+
+
+def shortfall(t: np.ndarray, q: np.ndarray, joints: Sequence[int], names: Sequence[str],
+              params: SegmentParams = SegmentParams()) -> str:
+    """Why ``joints`` (0-based) have no segment, for an error message: the thresholds and, per
+    joint, the motion closest to a segment (:func:`nearest_candidates`) and what it lacks."""
+    found = nearest_candidates(t, q, params)
+
+    def seen(j):
+        if j not in found:
+            return f"{names[j]} never moves alone"
+        s = found[j]
+        short = [w for w, bad in (("arc too small", s.arc < params.min_arc),
+                                  ("too short", s.duration < params.min_duration)) if bad]
+        return f"{names[j]} {np.degrees(s.arc):.1f}° in {s.duration:.1f} s ({', '.join(short)})"
+    return (f"no single-joint segment for {', '.join(names[j] for j in joints)}: a segment is one "
+            f"joint moving alone through at least {np.degrees(params.min_arc):.1f}° "
+            f"({params.min_arc:g} rad) for at least {params.min_duration:g} s; the closest found: "
+            + "; ".join(seen(j) for j in joints))
+
+
 def static_segments(t: np.ndarray, q: np.ndarray, threshold: float = 0.005, min_duration: float = 0.5,
                     window: float = 0.05, also: np.ndarray | None = None) -> list[Segment]:
     """R/G sessions: the static windows of the joint log as segments (``joint = −1``, NaN
@@ -131,12 +164,14 @@ def static_segments(t: np.ndarray, q: np.ndarray, threshold: float = 0.005, min_
             for k, w in enumerate(wins)]
 
 
-def segments_table(segments: Sequence[Segment], joint_names: Sequence[str] | None = None) -> pd.DataFrame:
-    """Tidy table of segments (:data:`SEGMENT_COLUMNS`, plus ``joint_name`` when names are
-    given; ``""`` for static windows)."""
-    rows = [{**asdict(s), "duration": s.duration} for s in segments]
-    df = pd.DataFrame(rows, columns=SEGMENT_COLUMNS)
-    df = df.astype({"segment": int, "joint": int, "start_index": int, "end_index": int})
+def segment_columns(segments: Sequence[Segment], joint_names: Sequence[str] | None = None) -> dict:
+    """The segments as a tidy table in columns: :data:`SEGMENT_COLUMNS` → ``(S,)`` arrays
+    (``segment``, ``joint``, ``start_index``, ``end_index`` integers, the others floats; also for
+    no segment), plus ``joint_name`` (a list of str, ``""`` for static windows) when names are
+    given. ``pandas.DataFrame(segment_columns(...))`` is the table; the core itself imports no
+    pandas (the task layer writes it to Parquet)."""
+    cols = {c: np.array([getattr(s, c) for s in segments], dtype=int if c in _INTEGER_COLUMNS else float)
+            for c in SEGMENT_COLUMNS}
     if joint_names is not None:
-        df["joint_name"] = [joint_names[j] if j >= 0 else "" for j in df["joint"]]
-    return df
+        cols["joint_name"] = [joint_names[j] if j >= 0 else "" for j in cols["joint"]]
+    return cols

@@ -36,10 +36,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.geometry import lstsq
-from scipy.signal import butter, correlate, filtfilt
+from scipy.signal import correlate
 
+from pipeline.geometry import lstsq
 from pipeline.kinematics import RobotModel, tool_points
+from pipeline.stages.filters import zero_phase_lowpass
 
 __all__ = ["ClockModel", "SyncParams", "SyncResult", "SpeedSignal", "tool_speed",
            "estimate_clock", "estimate_clock_from_speeds", "resample_joints"]
@@ -130,7 +131,8 @@ def tool_speed(t: np.ndarray, p: np.ndarray, rate: float = 200.0, smooth_hz: flo
                max_gap: float = 0.1) -> SpeedSignal:
     """Speed of a point track ``p`` ``(N, 3)`` sampled at increasing times ``t`` (NaN rows =
     gaps), on the uniform grid ``t[0] + k / rate``: linear interpolation, zero-phase
-    Butterworth low-pass (order 2, ``smooth_hz``), central differences, norm. Grid points in
+    Butterworth low-pass (order 2, ``smooth_hz``, ends padded about the end samples:
+    :func:`pipeline.stages.filters.zero_phase_lowpass`), central differences, norm. Grid points in
     gaps longer than ``max_gap`` seconds (and ``1/smooth_hz`` around them) are not ``valid``."""
     t = np.asarray(t, float)
     p = np.asarray(p, float)
@@ -143,11 +145,8 @@ def tool_speed(t: np.ndarray, p: np.ndarray, rate: float = 200.0, smooth_hz: flo
     # a grid point is in a gap when its enclosing valid samples are farther apart than max_gap
     k = np.clip(np.searchsorted(tv, grid, side="right"), 1, len(tv) - 1)
     valid = (tv[k] - tv[k - 1]) <= max_gap
-    nyq = 0.5 * rate
-    if smooth_hz and smooth_hz < nyq:
-        b, a = butter(2, smooth_hz / nyq)
-        if len(grid) > 3 * max(len(a), len(b)):
-            x = filtfilt(b, a, x, axis=0)
+    if smooth_hz and smooth_hz < 0.5 * rate:
+        x = zero_phase_lowpass(x, rate, smooth_hz, order=2, ends="sample")
     v = np.gradient(x, 1.0 / rate, axis=0)
     speed = np.linalg.norm(v, axis=1)
     if not valid.all() and smooth_hz:

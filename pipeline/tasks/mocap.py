@@ -166,7 +166,7 @@ def segment(ctx, task, base_info):
         raise InputError("no joint samples overlap the mocap take after sync", file=cat.session_yaml(session))
     if spec.kind == "circle":
         segs = SG.longest_per_joint(SG.joint_segments(t[rows], q[rows]))
-        table = SG.segments_table(segs, model.joint_names)
+        table = pd.DataFrame(SG.segment_columns(segs, model.joint_names))
         table["start_index"] = rows[table["start_index"].to_numpy()]
         table["end_index"] = rows[np.maximum(table["end_index"].to_numpy() - 1, 0)]   # inclusive
         found = sorted(int(j) for j in table["joint"])
