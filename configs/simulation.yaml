@@ -55,7 +55,7 @@ sway:                   # base sways with the arm's gravity moment + slow drift
 mocap:                  # OptiTrack (Motive CSV export, format 1.23)
   rate: 240.0               # Hz (capture = export rate)
   up_axis: y                # Motive default Y up; z for a Z-up calibration
-  length_units: Millimeters # or Meters
+  length_units: Millimeters # or Centimeters, Meters
   decimals: 6               # Motive writes 6
   float32: true             # Motive's values are single precision
   quality_statistics: true  # Mean Marker Error (rigid body) and Marker Quality columns
@@ -134,12 +134,12 @@ sphere:                 # sphere sessions sph_<P>_r<k>: ball in a socket, self-m
   seed_configuration: [0.0, -0.4, 0.0, -2.0, 0.0, 1.7, 0.785]
 
 presets:
-  small:                # tests: a few seconds, every kind of session, all artefacts still on
-    workers: 1
+  small:                # tests: a few seconds, every kind of session, all artefacts still on;
+    workers: 1          # the same session names as the default set (configs/pipeline.yaml runs)
     circles: {joints: [1, 2, 3, 4, 5, 6, 7], range_fraction: 0.5, speed_fraction: 0.3}
     random: {count: 4}
     grid: {limit: 4}
-    sphere: {repetitions: 1, duration_s: 40.0, speed_rad_s: 1.0}
+    sphere: {repetitions: 5, duration_s: 8.0, speed_rad_s: 1.0}   # 5 x 8 s = 40 s per socket
     mocap: {pre_roll_s: 0.5, post_roll_s: 0.5}
   exact:                # all noise off, more digits: files reproduce the truth to < 1e-9 m
     mocap:

@@ -60,7 +60,8 @@ def validation_error(path: str | Path, exc: ValidationError, model: type[BaseMod
     parts = []
     for err in exc.errors():
         key = ".".join(str(p) for p in err["loc"])
-        msg = err["msg"][0].lower() + err["msg"][1:]
+        msg = err["msg"].removeprefix("Value error, ")     # our own validators' messages
+        msg = msg[0].lower() + msg[1:]
         if err["type"] == "extra_forbidden":
             msg = f"unknown key (typo?): {msg}"
             owner = _model_at(model, err["loc"]) if model is not None else None
@@ -91,6 +92,14 @@ def load_yaml(model: type[M], path: str | Path) -> M:
 Matrix4 = list[list[float]]
 
 
+class InertialSpec(Strict):
+    """The body a joint moves, in DH frame i of the file's convention (URDF export only)."""
+
+    mass: float = Field(gt=0)                                   # kg
+    com: tuple[float, float, float] = (0.0, 0.0, 0.0)           # m
+    inertia: tuple[float, float, float, float, float, float]    # kg·m²: ixx ixy ixz iyy iyz izz
+
+
 class JointSpec(Strict):
     name: str
     type: Literal["revolute", "prismatic"] = "revolute"
@@ -100,6 +109,8 @@ class JointSpec(Strict):
     theta: float = 0.0
     limits: tuple[float, float] | None = None
     max_velocity: float | None = Field(default=None, gt=0)
+    effort: float | None = Field(default=None, gt=0)        # N·m (revolute) / N (prismatic)
+    inertial: InertialSpec | None = None
 
     @field_validator("limits")
     @classmethod
@@ -193,11 +204,33 @@ class SessionFile(Strict):
     kind: Literal["circle", "random", "grid", "sphere", "static"]
     point: str | None = None
     repetition: int | None = None
-    tool: list[float] | list[list[float]] | None = None
+    tool: list[float] | list[list[float]] | None = None     # m: [x, y, z] or [[x, y, z], …]
+    external: bool = False              # files may lie outside raw/<session>/ (declared, never by accident)
     joints: JointsSource | None = None
     mocap: MocapSource | None = None
     table: StaticTable | None = None
     description: str | None = None
+
+    @field_validator("tool")
+    @classmethod
+    def _points(cls, v):
+        points = v if v and isinstance(v[0], list) else [v] if v is not None else []
+        for k, p in enumerate(points):
+            if len(p) != 3:
+                which = f"tool point {k + 1} of {len(points)}" if len(points) > 1 else "the tool point"
+                raise ValueError(f"{which} has {len(p)} coordinate(s), not 3: expected [x, y, z] "
+                                 f"(m) or a list of points [[x, y, z], …]")
+        return v
+
+    @field_validator("joints", "mocap", "table")
+    @classmethod
+    def _inside(cls, v, info):
+        """A file outside ``raw/<session>/`` only with ``external: true`` (an absolute path or
+        one that climbs out with ``..``; decided on the text, symbolic links are followed)."""
+        if v is not None and not info.data.get("external") and _leaves_folder(v.file):
+            raise ValueError(f"file '{v.file}' lies outside the session folder; a session that "
+                             f"names files elsewhere says so with 'external: true'")
+        return v
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -212,6 +245,18 @@ class SessionFile(Strict):
                 and self.kind != "sphere":
             raise ValueError("mocap needs 'tool_body' or 'tool_markers'")
         return self
+
+
+def _leaves_folder(path: str) -> bool:
+    """Whether a relative file name climbs out of its folder (or is absolute), by its text."""
+    if path.startswith(("/", "\\")) or path[1:2] == ":":
+        return True
+    depth = 0
+    for part in path.replace("\\", "/").split("/"):
+        depth += -1 if part == ".." else 0 if part in ("", ".") else 1
+        if depth < 0:
+            return True
+    return False
 
 
 # --------------------------------------------------------------------------- pipeline config (contract)
@@ -263,3 +308,29 @@ class PipelineFile(Strict):
     robot: str = "panda"
     datasets: dict[str, DatasetSpec] = Field(default_factory=dict)
     validation: list[str] = Field(default_factory=list)
+
+    def keys_naming(self, session: str) -> list[str]:
+        """The keys of this file that name ``session`` (``datasets.P1.sessions[2]``,
+        ``validation[1]``), for an error about that session."""
+        keys = [f"datasets.{n}.sessions[{i}]" for n, d in self.datasets.items()
+                for i, s in enumerate(d.sessions) if s == session]
+        return keys + [f"validation[{i}]" for i, v in enumerate(self.validation) if v == session]
+
+
+def missing_session_error(session: str, session_yaml: Path, known: list[str],
+                          config: Path | None = None) -> InputError:
+    """The error for a session whose ``session.yaml`` does not exist: it names the key of the
+    pipeline config (``config``, when given and readable) that asks for the session, and the
+    file that is missing."""
+    keys: list[str] = []
+    if config is not None and Path(config).is_file():
+        try:
+            keys = load_yaml(PipelineFile, config).keys_naming(session)
+        except InputError:
+            keys = []
+    what = f"session '{session}' not found: there is no {session_yaml}"
+    expected = f"one of the sessions in {session_yaml.parent.parent}/: {', '.join(known) or 'none'}"
+    if keys:
+        more = f" (also {', '.join(keys[1:])})" if len(keys) > 1 else ""
+        return InputError(what + more, file=config, key=keys[0], expected=expected)
+    return InputError(what, file=session_yaml, expected=expected)

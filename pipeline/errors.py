@@ -1,5 +1,6 @@
 """Error types. An :class:`InputError` always names the file and, where known, the row,
-column or key and what was expected; the CLI prints it and exits with code 2."""
+column or key and what was expected; the CLI prints it and exits with code 2. A message
+describes what is wrong with the input; it never quotes a file's content (a line, a cell)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -24,3 +25,14 @@ class InputError(ValueError):
         if expected:
             text += f" (expected {expected})"
         super().__init__(f"{': '.join([', '.join(where)] if where else [])}{': ' if where else ''}{text}")
+
+
+class CorruptOutputError(InputError):
+    """An output the pipeline wrote earlier (a Parquet file under ``processed/``) is missing,
+    truncated or not a valid file any more. Unlike other input errors it is repairable without
+    the user: the task that writes the file can simply run again (the DAG may decide to)."""
+
+
+class MissingOutputError(CorruptOutputError, FileNotFoundError):
+    """A :class:`CorruptOutputError` for an output that is not there at all; also a
+    ``FileNotFoundError``, so code that tolerates a missing optional output keeps doing so."""

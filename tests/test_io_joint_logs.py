@@ -77,7 +77,8 @@ def test_csv_wrong_number_of_joints(tmp_path):
 
 def test_csv_headerless_file_points_to_configs(tmp_path):
     path = write(tmp_path, "j.csv", "0.1,0.2\n0.3,0.4\n")
-    expect_error(path, ["row 1", "first column is '0.1'", "format 'configs'", "time,<joint names>"])
+    expect_error(path, ["row 1", "first column of the header is not 'time'", "format 'configs'",
+                        "time,<joint names>"])
 
 
 def test_csv_nan_cell_named_by_row_and_column(tmp_path):
@@ -88,7 +89,8 @@ def test_csv_nan_cell_named_by_row_and_column(tmp_path):
 
 def test_csv_non_numeric_cell(tmp_path):
     path = write(tmp_path, "j.csv", "time,a,b\n0,1,2\n0.1,1,two\n")
-    expect_error(path, ["row 3", "column 'b'", "'two' is not a number"])
+    err = expect_error(path, ["row 3", "column 'b'", "cell is not a number"])
+    assert "two" not in str(err)                               # a message never quotes a cell
 
 
 def test_csv_duplicated_timestamp_names_first_bad_row(tmp_path):
@@ -153,7 +155,7 @@ def test_configs_space_separated_savetxt():
 
 def test_configs_with_a_header_points_to_csv(tmp_path):
     path = write(tmp_path, "c.csv", "a,b\n1,2\n")
-    expect_error(path, ["row 1", "column 'column 1'", "'a' is not a number", "format 'csv'"],
+    expect_error(path, ["row 1", "column 'column 1'", "cell is not a number", "format 'csv'"],
                  "configs")
 
 

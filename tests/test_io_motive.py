@@ -302,9 +302,9 @@ def test_truncated_mid_number_in_last_cell(tmp_path):
     lines[10] = lines[10].replace(",,,,,,", ",0.500300,0.010000,0.250000,1.000000,2.000000,3.0")
     path = tmp_path / "cut.csv"
     path.write_text("\n".join(lines))
-    err = expect_error(path, ["row 11", "ends in '3.0', cut in the middle of a number",
-                              "truncated"])
-    assert err.row == 11
+    err = expect_error(path, ["row 11", "fewer decimals than the row above, cut in the middle of "
+                              "a number", "truncated"])
+    assert err.row == 11 and "3.0" not in str(err).replace(str(path), "")   # no content quoted
     path.write_text("\n".join(lines).replace(",3.0", ",3.000000"))
     assert read_motive(path).n_frames == 4
 
@@ -320,7 +320,8 @@ def test_non_numeric_cell_names_row_and_column(tmp_path):
     def edit(lines):
         lines[8] = lines[8].replace("0.110000,1.210000", "0.110000,1.2l0000", 1)
     path = edited(tmp_path, edit)
-    expect_error(path, ["row 9", "column 'Tool Position Y'", "'1.2l0000' is not a number"])
+    err = expect_error(path, ["row 9", "column 'Tool Position Y'", "cell is not a number"])
+    assert "1.2l0000" not in str(err)                          # a message never quotes a cell
 
 
 @pytest.mark.parametrize("version", ["1.1", "1.20", "1.26", "2.0", ""])
@@ -341,7 +342,8 @@ def test_unknown_header_row_label(tmp_path):
     def edit(lines):
         lines[4] = lines[4].replace(",ID,", ",Identifier,", 1)
     path = edited(tmp_path, edit)
-    expect_error(path, ["row 5", "unknown header row ',Identifier,", "',Type'"])
+    err = expect_error(path, ["row 5", "unknown header row (label 'Identifier')", "',Type'"])
+    assert ",1,1" not in str(err)                              # the line itself is not quoted
 
 
 def test_header_row_twice(tmp_path):
@@ -355,7 +357,7 @@ def test_no_frame_row(tmp_path):
     def edit(lines):
         lines[6] = "Frames" + lines[6][5:]
     path = edited(tmp_path, edit)
-    expect_error(path, ["unknown header row 'Frames"])
+    expect_error(path, ["unknown header row (first cell 'Frames')"])
 
 
 def test_missing_type_row(tmp_path):

@@ -36,7 +36,7 @@ def small_raw(tmp_path_factory):
     raw = tmp_path_factory.mktemp("small")
     res = CliRunner().invoke(command, ["--config", str(CONFIG), "--raw", str(raw), "--small"])
     assert res.exit_code == 0, res.output
-    assert "[ 6/6]" in res.output and "done: 6 sessions" in res.output
+    assert "[18/18]" in res.output and "done: 18 sessions" in res.output
     return raw
 
 
@@ -62,14 +62,17 @@ def sessions(raw: Path) -> list[str]:
 
 # --------------------------------------------------------------------------- contract
 def test_session_folders_follow_the_contract(small_raw):
-    assert sessions(small_raw) == ["circles", "grid", "rsa", "sph_P1_r1", "sph_P2_r1", "sph_P3_r1"]
+    # the default set's names (configs/pipeline.yaml runs on it), with shorter recordings
+    assert sessions(small_raw) == ["circles", "grid", "rsa"] + [f"sph_P{p}_r{r}" for p in (1, 2, 3)
+                                                                for r in range(1, 6)]
     for name in sessions(small_raw):
         spec = load_yaml(SessionFile, small_raw / name / "session.yaml")
         joints = pd.read_csv(small_raw / name / spec.joints.file)
         assert list(joints.columns) == ["time"] + [f"joint{i}" for i in range(1, 8)]
         assert np.all(np.diff(joints["time"]) > 0)
         if spec.kind == "sphere":
-            assert spec.mocap is None and spec.point == name.split("_")[1] and spec.repetition == 1
+            assert spec.mocap is None and spec.point == name.split("_")[1]
+            assert spec.repetition == int(name.split("_r")[1])
             assert len(spec.tool) == 3
         else:
             assert spec.mocap.up_axis == "y" and spec.mocap.tool_body == "Tool"
@@ -160,18 +163,19 @@ def test_sphere_sessions_hold_the_ball_and_cover_the_joints(exact_raw):
     truth = load_truth(exact_raw)
     model = truth.model
     span = model.q_max - model.q_min
-    coverage = {}
+    pooled: dict[str, list[np.ndarray]] = {}
     for name in (s for s in sessions(exact_raw) if s.startswith("sph_")):
         q = pd.read_csv(exact_raw / name / "joints.csv").to_numpy()[:, 1:]
-        socket = truth.sockets[truth.sessions[name]["point"]]
-        err = np.linalg.norm(tool_points(model, q, model.tool_points[1]) - socket, axis=1)
+        point = truth.sessions[name]["point"]
+        err = np.linalg.norm(tool_points(model, q, model.tool_points[1]) - truth.sockets[point], axis=1)
         assert err.max() < 1e-6
         assert np.all(q >= model.q_min) and np.all(q <= model.q_max)
-        coverage[name] = (q.max(0) - q.min(0)) / span
-    for name in ("sph_P1_r1", "sph_P2_r1"):
-        assert (coverage[name] >= 0.5).sum() >= 5, (name, coverage[name])
+        pooled.setdefault(point, []).append(q)
+    coverage = {p: (np.vstack(qs).max(0) - np.vstack(qs).min(0)) / span for p, qs in pooled.items()}
+    for point in ("P1", "P2"):                    # the repetitions of a socket pooled, as P1…P3 are
+        assert (coverage[point] >= 0.5).sum() >= 5, (point, coverage[point])
     # P3 (low, beside the platform) covers q2 worse than the other sockets (thesis Fig. 4.7)
-    assert coverage["sph_P3_r1"][1] < min(coverage["sph_P1_r1"][1], coverage["sph_P2_r1"][1])
+    assert coverage["P3"][1] < min(coverage["P1"][1], coverage["P2"][1])
 
 
 def test_sway_is_small_and_follows_the_arm(exact_raw):

@@ -16,7 +16,10 @@ Formats (``joints.format`` in ``session.yaml``, DESIGN.md §4; details in ``docs
 
 Checks on every format: the joint count equals the robot's, every value is a number (a blank or
 NaN cell is named by row and column), timestamps are strictly increasing and unique (the first
-bad row is named), and no value exceeds 4π (a log in degrees).
+bad row is named), and no value exceeds 4π (a log in degrees). Given the robot's limits (a
+session's ingest passes its model), every value lies within them up to a margin of 2° (5 mm for a
+prismatic joint; :data:`pipeline.io.tables.LIMIT_MARGIN_RAD`): a log scaled by mistake, or
+recorded on another robot, is named by row, joint, value and limits.
 """
 from __future__ import annotations
 
@@ -28,8 +31,8 @@ from typing import NamedTuple
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.io.tables import (TextFile, check_finite, check_increasing, check_joint_range,
-                                header_index, read_numeric, split_fields)
+from pipeline.io.tables import (TextFile, check_finite, check_increasing, check_joint_limits,
+                                check_joint_range, header_index, read_numeric, split_fields)
 
 FORMATS = ("csv", "configs", "rosbag", "libfranka_csv")
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -43,10 +46,12 @@ class JointLog(NamedTuple):
 
 def read_joint_log(path: str | Path, format: str = "csv", *,
                    joints: Sequence[str] | None = None, log_names: Sequence[str] | None = None,
-                   topic: str | None = None) -> JointLog:
+                   topic: str | None = None, limits: tuple | None = None) -> JointLog:
     """Read a joint log. ``joints``: the robot's joint names (their count is enforced and the
     result is in their order); ``log_names``: the same joints as the log names them, when the
-    log differs from the robot (``joints.names`` in session.yaml); ``topic``: rosbag only."""
+    log differs from the robot (``joints.names`` in session.yaml); ``topic``: rosbag only;
+    ``limits``: ``(q_min, q_max, prismatic)`` of the robot's joints, to check the values
+    against (:func:`pipeline.io.tables.check_joint_limits`)."""
     if format not in FORMATS:
         raise InputError(f"unknown joint log format '{format}'", file=path, key="joints.format",
                          expected=", ".join(FORMATS))
@@ -70,15 +75,19 @@ def read_joint_log(path: str | Path, format: str = "csv", *,
     if time is not None:
         check_increasing(path, time, "time", locate)
     check_joint_range(path, q, names, locate)
+    if limits is not None:
+        check_joint_limits(path, q, names, locate, limits)
     out_names = tuple(joints) if joints is not None else tuple(names)
     return JointLog(time, q, out_names)
 
 
-def read_joints(source, session_dir: str | Path, joints: Sequence[str]) -> JointLog:
+def read_joints(source, session_dir: str | Path, joints: Sequence[str], *, model=None) -> JointLog:
     """Read a session's ``joints:`` entry (:class:`pipeline.config.JointsSource`) for a robot
-    with the given joint names."""
+    with the given joint names; with the session's ``model`` (a
+    :class:`~pipeline.kinematics.RobotModel`) the values are checked against its joint limits."""
+    limits = None if model is None else (model.q_min, model.q_max, model.prismatic)
     return read_joint_log(Path(session_dir) / source.file, source.format, joints=joints,
-                          log_names=source.names, topic=source.topic)
+                          log_names=source.names, topic=source.topic, limits=limits)
 
 
 # --------------------------------------------------------------------------- text formats
@@ -88,8 +97,8 @@ def _csv(file: TextFile, wanted, joints):
         first = header[0] if header else ""
         hint = " (a headerless file of configurations is format 'configs')" \
             if _is_number(first) else ""
-        raise InputError(f"first column is '{first}'{hint}", file=file.path, row=line,
-                         column=first, expected="a header 'time,<joint names>'")
+        raise InputError(f"the first column of the header is not 'time'{hint}", file=file.path,
+                         row=line, expected="a header 'time,<joint names>'")
     if wanted is None:
         cols = list(range(1, len(header)))
     else:

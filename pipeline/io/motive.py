@@ -40,7 +40,7 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.io.tables import (TextFile, check_increasing, check_position_range, read_numeric,
-                                split_fields)
+                                shown, split_fields)
 
 SUPPORTED_VERSIONS = ("1.21", "1.22", "1.23", "1.24", "1.25")
 LENGTH_UNITS = {"meters": 1.0, "centimeters": 0.01, "millimeters": 0.001}
@@ -188,7 +188,7 @@ def _parse_metadata(path: Path, cells: list[str]) -> dict:
         try:
             meta[key] = conv(float(value)) if conv is int else conv(value)
         except ValueError:
-            raise InputError(f"'{name}' is '{value}'", file=path, row=1, key=name,
+            raise InputError(f"'{name}' is not a number", file=path, row=1, key=name,
                              expected="a number") from None
     meta["capture_start"] = parse_capture_start(meta.get("capture_start_time", ""))
     return meta
@@ -210,13 +210,14 @@ def _read_header(file: TextFile) -> _Header:
     line_no, text, offset = next(lines)
     first = split_fields(text)
     if not first or first[0] != "Format Version":
-        raise InputError(f"line 1 starts with '{text[:40]}'", file=path, row=1,
+        raise InputError("line 1 is not a Motive header", file=path, row=1,
                          expected="a Motive CSV export starting 'Format Version,1.2x,…' (export "
                                   "with 'Header information' enabled)")
     meta = _parse_metadata(path, first)
     version = meta.get("format_version", "")
     if version not in SUPPORTED_VERSIONS:
-        raise InputError(f"unsupported Motive CSV format version '{version}'", file=path, row=1,
+        said = shown(version) if re.fullmatch(r"[\d.]{0,12}", version) else "(not a version number)"
+        raise InputError(f"unsupported Motive CSV format version {said}", file=path, row=1,
                          key="Format Version", expected=f"one of {', '.join(SUPPORTED_VERSIONS)}")
     rows: dict[str, list[str]] = {}
     label_lines: dict[str, int] = {}
@@ -230,7 +231,8 @@ def _read_header(file: TextFile) -> _Header:
             break
         label = cells[1] if len(cells) > 1 else ""
         if cells[0] or label not in HEADER_LABELS:
-            raise InputError(f"unknown header row '{text[:40]}'", file=path, row=line_no,
+            what = f"first cell {shown(cells[0])}" if cells[0] else f"label {shown(label)}"
+            raise InputError(f"unknown header row ({what})", file=path, row=line_no,
                              expected="rows labelled ',Type', ',Name', ',ID', ',Parent' or the "
                                       "',,Rotation/Position' row, then the 'Frame,' row")
         if label in rows:
@@ -245,7 +247,7 @@ def _read_header(file: TextFile) -> _Header:
                          expected="the Motive column header 'Frame,Time (Seconds),X,Y,Z,…'")
     frame_line = line_no
     if len(cells) < 2 or not cells[1].startswith("Time"):
-        raise InputError(f"second column is '{cells[1] if len(cells) > 1 else ''}'", file=path,
+        raise InputError(f"second column is {shown(cells[1] if len(cells) > 1 else '')}", file=path,
                          row=frame_line, column="Time (Seconds)",
                          expected="'Frame,Time (Seconds),…'")
     for need in ("Type", "Name"):
@@ -315,11 +317,14 @@ def _extra(group: _Group, sub: str) -> int | None:
 # --------------------------------------------------------------------------- reader
 def read_motive(path: str | Path, *, up_axis: str = "y",
                 rigid_bodies: Iterable[str] | Mapping[str, str] = (),
-                markers: Iterable[str] | Mapping[str, str] = ()) -> MotiveTake:
+                markers: Iterable[str] | Mapping[str, str] = (),
+                check_range: bool = True) -> MotiveTake:
     """Read a Motive CSV export into a :class:`MotiveTake` (metres, Z-up world, see module doc).
 
     ``rigid_bodies`` / ``markers``: names that must be present and visible in at least one frame
     (a mapping name → config key makes the error name the key, e.g. ``mocap.tool_body``).
+    ``check_range=False`` skips the unit plausibility check (positions within 50 m, travel
+    within 10 m).
     """
     if up_axis not in R_WORLD_FILE:
         raise InputError(f"up_axis '{up_axis}'", file=path, key="mocap.up_axis",
@@ -383,8 +388,9 @@ def read_motive(path: str | Path, *, up_axis: str = "y",
         if qual:
             quality[name] = values[:, col[qual[0]]]
 
-    _check_units(path, block, meta, [(f"rigid body '{n}'", b.position) for n, b in rb_out.items()]
-                 + [(f"marker '{n}'", p) for pool in pools.values() for n, p in pool.items()])
+    if check_range:
+        _check_units(path, block, meta, [(f"rigid body '{n}'", b.position) for n, b in rb_out.items()]
+                     + [(f"marker '{n}'", p) for pool in pools.values() for n, p in pool.items()])
 
     warnings = []
     expected_rows = meta.get("total_exported_frames")
@@ -401,15 +407,66 @@ def read_motive(path: str | Path, *, up_axis: str = "y",
     return take
 
 
-def read_mocap(source, session_dir: str | Path = ".") -> MotiveTake:
+def read_mocap(source, session_dir: str | Path = ".", *, model=None) -> MotiveTake:
     """Read the Motive export of a session's ``mocap:`` entry (a
-    :class:`pipeline.config.MocapSource`), requiring every body and marker it names."""
+    :class:`pipeline.config.MocapSource`), requiring every body and marker it names. With the
+    session's nominal robot ``model``, the declared ``Length Units`` are checked against the
+    size of the setup (:func:`pipeline.io.units.check_take_units`: base-marker spacing and the
+    tool's distance from the base against the robot's reach)."""
     bodies = {n: f"mocap.{k}" for k, n in (("tool_body", source.tool_body),
                                             ("base_body", source.base_body)) if n}
     markers = {n: "mocap.tool_markers" for n in source.tool_markers or []}
     markers.update({n: f"mocap.base_markers.{k}" for k, n in (source.base_markers or {}).items()})
-    return read_motive(Path(session_dir) / source.file, up_axis=source.up_axis,
-                       rigid_bodies=bodies, markers=markers)
+    path = Path(session_dir) / source.file
+    if model is None:
+        return read_motive(path, up_axis=source.up_axis, rigid_bodies=bodies, markers=markers)
+    from pipeline.io.units import check_take_units
+    try:
+        take = read_motive(path, up_axis=source.up_axis, rigid_bodies=bodies, markers=markers)
+    except InputError as exc:
+        if exc.key != "Length Units":
+            raise
+        # far too large for any mocap volume: the robot's size says which unit it is, if any
+        take = read_motive(path, up_axis=source.up_axis, rigid_bodies=bodies, markers=markers,
+                           check_range=False)
+        check_take_units(take, source, model)
+        raise
+    check_take_units(take, source, model)
+    return take
+
+
+def tool_track(take: MotiveTake, source) -> np.ndarray | None:
+    """(N, 3) world track of the session's tool (metres): ``mocap.tool_body``'s position, else the
+    centroid of the visible ``mocap.tool_markers`` (NaN where none is seen); ``None`` without
+    either."""
+    if source.tool_body:
+        return take.rigid_body(source.tool_body, key="mocap.tool_body").position
+    if source.tool_markers:
+        xyz = np.stack([take.marker(n, key="mocap.tool_markers") for n in source.tool_markers])
+        seen = np.isfinite(xyz).all(axis=2)
+        total = np.where(seen[..., None], xyz, 0.0).sum(axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return total / seen.sum(axis=0)[:, None]
+    return None
+
+
+def session_assets(take: MotiveTake, source) -> dict[str, tuple[str, np.ndarray]]:
+    """The assets a session's ``mocap:`` entry uses: label (``body Tool``, ``marker
+    Base:Marker1``, ``unlabeled marker Unlabeled 1003``) → (what for: ``tool``, ``base``, ``M1``…,
+    (N, 3) positions); the marker pools are searched as :meth:`MotiveTake.marker` does."""
+    out: dict[str, tuple[str, np.ndarray]] = {}
+    for role, name in (("tool", source.tool_body), ("base", source.base_body)):
+        if name and name in take.rigid_bodies:
+            out[f"body {name}"] = (role, take.rigid_bodies[name].position)
+    named = [(n, "tool") for n in source.tool_markers or []] + \
+        [(n, k) for k, n in (source.base_markers or {}).items()]
+    kinds = (("marker", take.markers), ("rigid-body marker", take.rigid_body_markers),
+             ("unlabeled marker", take.unlabeled))
+    for name, role in named:
+        kind, pool = next(((k, p) for k, p in kinds if name in p), (None, None))
+        if pool is not None:
+            out[f"{kind} {name}"] = (role, pool[name])
+    return out
 
 
 def _keyed(names) -> list[tuple[str, str | None]]:
@@ -424,11 +481,11 @@ def _length_scale(path: Path, meta: dict) -> float:
         meta["length_units"] = "Meters"
         return 1.0
     if units.lower() not in LENGTH_UNITS:
-        raise InputError(f"Length Units '{units}'", file=path, row=1, key="Length Units",
+        raise InputError(f"Length Units {shown(units)}", file=path, row=1, key="Length Units",
                          expected="Meters, Centimeters or Millimeters")
     space = meta.get("coordinate_space", "Global")
     if space.lower() != "global":
-        raise InputError(f"Coordinate Space '{space}'", file=path, row=1, key="Coordinate Space",
+        raise InputError(f"Coordinate Space {shown(space)}", file=path, row=1, key="Coordinate Space",
                          expected="Global (re-export the take with global coordinates)")
     return LENGTH_UNITS[units.lower()]
 
@@ -442,7 +499,7 @@ def _plan(path: Path, header: _Header, groups: list[_Group], meta: dict):
     for g in groups:
         if g.type == "Rigid Body":
             if rotation.lower() != "quaternion":
-                raise InputError(f"Rotation Type '{rotation}' with rigid body '{g.name}'",
+                raise InputError(f"Rotation Type {shown(rotation)} with rigid body {shown(g.name)}",
                                  file=path, row=1, key="Rotation Type",
                                  expected="Quaternion (re-export the take with quaternions; "
                                           "Euler angles are ambiguous)")

@@ -5,7 +5,7 @@ File grammar (checked row by row against real exports):
 1. ``Format Version,1.23,Take Name,…,Take Notes,,Capture Frame Rate,240.000000,Export Frame
    Rate,240.000000,Capture Start Time,2024-05-14 02.31.07.250 PM,Capture Start Frame,…,Total
    Frames in Take,…,Total Exported Frames,…,Rotation Type,Quaternion,Length Units,
-   Millimeters|Meters,Coordinate Space,Global``
+   Millimeters|Centimeters|Meters,Coordinate Space,Global``
 2. a blank line
 3. ``,Type,…``  — ``Rigid Body`` | ``Rigid Body Marker`` | ``Marker`` per column
 4. ``,Name,…``  — ``Tool``, ``Tool:Marker1``, ``Unlabeled 1003``, …
@@ -123,7 +123,7 @@ def format_rows(values: np.ndarray, formats: list[str], eol: str) -> Iterator[st
 
 
 def motive_csv_lines(info: TakeInfo, rigid_bodies: list[RigidBodyTrack], markers: list[MarkerTrack], *,
-                     length_units: Literal["Meters", "Millimeters"] = "Millimeters", decimals: int = 6,
+                     length_units: Literal["Meters", "Centimeters", "Millimeters"] = "Millimeters", decimals: int = 6,
                      float32: bool = True, quality_statistics: bool = True, eol: str = "\r\n") -> Iterator[str]:
     """The export as text chunks (header rows first). See the module docstring."""
     n = {len(rb.position) for rb in rigid_bodies} | {len(m.position) for m in markers}
@@ -143,7 +143,7 @@ def motive_csv_lines(info: TakeInfo, rigid_bodies: list[RigidBodyTrack], markers
                     ",".join(["", "Type"] + kinds), ",".join(["", "Name"] + names),
                     ",".join(["", "ID"] + ids), ",".join(["", ""] + quantities),
                     ",".join(["Frame", "Time (Seconds)"] + comps)]) + eol
-    scale = 1000.0 if length_units == "Millimeters" else 1.0
+    scale = {"Millimeters": 1000.0, "Centimeters": 100.0}.get(length_units, 1.0)
     vals = _data(rigid_bodies, markers, quality_statistics, scale)
     if float32:
         vals = vals.astype(np.float32).astype(np.float64)

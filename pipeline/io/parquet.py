@@ -10,6 +10,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from pipeline.errors import CorruptOutputError, MissingOutputError
 from pipeline.io.files import atomic_path
 
 META_KEY = b"pipeline"
@@ -42,7 +43,24 @@ def write_parquet(df: pd.DataFrame, path: str | Path, *, units: dict[str, str] |
 
 
 def read_parquet(path: str | Path) -> tuple[pd.DataFrame, dict]:
-    """``(DataFrame, metadata dict)`` of a file written by :func:`write_parquet`."""
-    table = pq.read_table(path)
-    raw = (table.schema.metadata or {}).get(META_KEY)
-    return table.to_pandas(), (json.loads(raw) if raw else {})
+    """``(DataFrame, metadata dict)`` of a file written by :func:`write_parquet`.
+
+    A truncated or otherwise unreadable file (or one whose ``pipeline`` metadata is not JSON)
+    raises :class:`~pipeline.errors.CorruptOutputError` naming it, a missing one
+    :class:`~pipeline.errors.MissingOutputError` (also a ``FileNotFoundError``): these files are
+    the pipeline's own outputs, so the task that writes one can run again."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingOutputError("output file is missing (deleted?)", file=path,
+                                 expected="the file written by an earlier stage: rerun it")
+    try:
+        table = pq.read_table(path)
+        raw = (table.schema.metadata or {}).get(META_KEY)
+        meta = json.loads(raw) if raw else {}
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        why = "truncated" if "magic bytes" in str(exc) or path.stat().st_size < 12 else "corrupt"
+        raise CorruptOutputError(f"not a readable Parquet file ({why}: {type(exc).__name__}, "
+                                 f"{path.stat().st_size} bytes)", file=path,
+                                 expected="a complete Parquet file written by the pipeline: rerun "
+                                          "the stage that writes it (or `pipeline run --force`)") from None
+    return table.to_pandas(), meta

@@ -5,7 +5,10 @@ times, quality figures, row ids) are ignored, and may hold anything. Points come
 ``torso_lift_joint``).
 
 A blank point cell means that point was not measured in that pose (NaN in the result); a point
-never measured, a row without any point, and a blank joint cell are errors.
+never measured, a row without any point, and a blank joint cell are errors. Read for a session
+(:func:`read_static` with the session's ``model``), the joints must lie within the robot's
+limits (± 2°, ± 5 mm for a prismatic joint) and the points' sizes must fit ``table.units``
+(:mod:`pipeline.io.units`: a table in metres declared ``mm`` is named as such).
 """
 from __future__ import annotations
 
@@ -17,8 +20,8 @@ from typing import NamedTuple
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.io.tables import (TextFile, check_finite, check_joint_range, check_position_range,
-                                header_index, read_numeric)
+from pipeline.io.tables import (TextFile, check_finite, check_joint_limits, check_joint_range,
+                                check_position_range, header_index, read_numeric)
 
 UNITS = {"m": 1.0, "mm": 0.001}
 _POINT = re.compile(r"^([xyz])(\d+)$", re.IGNORECASE)
@@ -31,8 +34,10 @@ class StaticPoses(NamedTuple):
 
 
 def read_static_table(path: str | Path, joint_columns: Sequence[str], *,
-                      units: str = "m") -> StaticPoses:
-    """Read a static pose table; ``joint_columns`` are the joint column names in robot order."""
+                      units: str = "m", limits: tuple | None = None) -> StaticPoses:
+    """Read a static pose table; ``joint_columns`` are the joint column names in robot order;
+    ``limits``: ``(q_min, q_max, prismatic)`` to check the joints against
+    (:func:`pipeline.io.tables.check_joint_limits`)."""
     if units not in UNITS:
         raise InputError(f"units '{units}'", file=path, key="table.units", expected="m or mm")
     file = TextFile.read(path)
@@ -52,6 +57,8 @@ def read_static_table(path: str | Path, joint_columns: Sequence[str], *,
     points = block.values[:, n:].reshape(len(block), len(point_cols), 3) * UNITS[units]
     check_finite(file.path, q, list(joint_columns), block.locate)
     check_joint_range(file.path, q, list(joint_columns), block.locate)
+    if limits is not None:
+        check_joint_limits(file.path, q, list(joint_columns), block.locate, limits)
     seen = np.isfinite(points).all(axis=2)
     for k in np.flatnonzero(~seen.any(axis=0)):
         raise InputError(f"point {k + 1} is blank in every row", file=file.path,
@@ -65,11 +72,19 @@ def read_static_table(path: str | Path, joint_columns: Sequence[str], *,
     return StaticPoses(q, points, tuple(joint_columns))
 
 
-def read_static(source, session_dir: str | Path, joints: Sequence[str]) -> StaticPoses:
+def read_static(source, session_dir: str | Path, joints: Sequence[str], *, model=None) -> StaticPoses:
     """Read a session's ``table:`` entry (:class:`pipeline.config.StaticTable`) for a robot with
-    the given joint names (``table.joint_columns`` overrides them)."""
-    return read_static_table(Path(session_dir) / source.file, source.joint_columns or joints,
-                             units=source.units)
+    the given joint names (``table.joint_columns`` overrides them). With the session's ``model``
+    (a :class:`~pipeline.kinematics.RobotModel`) the joints are checked against its limits and
+    the points' sizes against ``table.units`` (:func:`pipeline.io.units.check_table_units`)."""
+    path = Path(session_dir) / source.file
+    limits = None if model is None else (model.q_min, model.q_max, model.prismatic)
+    poses = read_static_table(path, source.joint_columns or joints, units=source.units,
+                              limits=limits)
+    if model is not None:
+        from pipeline.io.units import check_table_units
+        check_table_units(poses, source, model, path)
+    return poses
 
 
 def _point_columns(path: Path, header: list[str], line: int) -> list[tuple[int, int, int]]:

@@ -11,11 +11,15 @@ Conventions every reader inherits from here:
 - Blank cells (and the usual spellings of NaN) read as NaN.
 - A row with a different number of fields than the header is an error, and so is a last line
   cut in the middle of a number (a file without a final newline whose last number is shorter
-  than the fixed-format numbers of the line above).
+  than the fixed-format numbers of the line above), and a carriage return inside a header line.
+- Error messages name the file, line, column and what was expected; they quote a number that is
+  wrong (a time going backwards, a joint beyond its limits) and header names (as :func:`shown`),
+  but never the text of a line or a data cell.
 """
 from __future__ import annotations
 
 import csv
+import difflib
 import io
 import re
 from collections.abc import Callable, Sequence
@@ -34,6 +38,9 @@ NULL_VALUES = ("", "NaN", "nan", "NAN", "-nan", "-NaN", "NA", "N/A", "null", "NU
 _NULLS = frozenset(NULL_VALUES)
 MAX_ABS_JOINT = 4 * np.pi          # rad; beyond this a "radian" log is in degrees
 MAX_ABS_POSITION_M = 50.0          # m; beyond this no mocap volume exists: the units are wrong
+LIMIT_MARGIN_RAD = np.radians(2.0)  # a revolute joint may read this far beyond its limits
+LIMIT_MARGIN_M = 0.005             # … a prismatic one this far (encoders at the end stops)
+MAX_SHOWN = 40                     # header names longer than this are not quoted
 _NON_BLANK = re.compile(rb"\S")
 _NUMBER_SHAPE = re.compile(r"^[+-]?\d*(?:\.(\d*))?(?:[eE]([+-]?\d*))?$")
 
@@ -68,6 +75,10 @@ class TextFile:
             end = self.data.find(b"\n", pos)
             nxt = n if end < 0 else end + 1
             raw = self.data[pos:nxt].rstrip(b"\r\n")
+            if b"\r" in raw:
+                raise InputError("carriage return (CR) inside the line" + (
+                    " (old Mac line endings?)" if raw.count(b"\r") > 2 else ""), file=self.path,
+                    row=line_no, expected="lines ending in LF or CRLF, without a CR inside")
             yield line_no, decode(raw), nxt
             pos, line_no = nxt, line_no + 1
 
@@ -86,6 +97,14 @@ def decode(raw: bytes) -> str:
         return raw.decode("utf-8")
     except UnicodeDecodeError:
         return raw.decode("latin-1")
+
+
+def shown(text: str) -> str:
+    """A header name as an error message may quote it: ``'name'`` when it is short, printable
+    text, else only its length (a message never reproduces arbitrary file content)."""
+    if len(text) <= MAX_SHOWN and text.isprintable():
+        return f"'{text}'"
+    return f"<{len(text)} characters>"
 
 
 def split_fields(text: str, delimiter: str = ",") -> list[str]:
@@ -194,9 +213,9 @@ def _diagnose(file, offset, first_line, n_fields, columns, names, delimiter, wha
             try:
                 float(cell)
             except ValueError:
-                return InputError(f"cell '{cell}' is not a number", file=file.path,
+                return InputError("cell is not a number", file=file.path,
                                   row=line_no, column=name, expected=what)
-    return InputError(f"could not parse the data rows: {exc}", file=file.path,
+    return InputError("could not parse the data rows", file=file.path,
                       row=first_line, expected=f"{n_fields} numeric fields per row")
 
 
@@ -215,8 +234,9 @@ def _check_last_line(block: NumericBlock, delimiter: str) -> None:
         return                                     # not a fixed-format file: cannot tell
     cell = last[-1].strip()
     if cell and _shape(cell) not in shapes:
-        raise InputError(f"last row ends in '{cell}', cut in the middle of a number; the file "
-                         f"looks truncated", file=block.file.path, row=block.line(len(block) - 1),
+        raise InputError("last row ends in a number with fewer decimals than the row above, cut "
+                         "in the middle of a number; the file looks truncated", file=block.file.path,
+                         row=block.line(len(block) - 1),
                          expected="numbers with as many decimals as the row above and a final "
                                   "newline")
 
@@ -269,6 +289,65 @@ def check_joint_range(path: Path, q: np.ndarray, names: Sequence[str], locate: L
                          file=path, column=names[k], expected="radians", **locate(int(i)))
 
 
+def limit_margins(prismatic) -> np.ndarray:
+    """Per joint, how far beyond its limits a reading is still accepted (rad or m)."""
+    return np.where(np.asarray(prismatic, bool), LIMIT_MARGIN_M, LIMIT_MARGIN_RAD)
+
+
+def limit_violations(q: np.ndarray, q_min, q_max, margin) -> list[tuple[int, int, int, float]]:
+    """Joints of ``q`` (N, n) outside ``[q_min − margin, q_max + margin]``: per such joint
+    ``(joint index, count, first row index, the worst value)``, in joint order."""
+    lo = np.asarray(q_min, float) - margin
+    hi = np.asarray(q_max, float) + margin
+    out = (q < lo) | (q > hi)
+    found = []
+    for k in np.flatnonzero(out.any(axis=0)):                 # loop over joints, not samples
+        rows = np.flatnonzero(out[:, k])
+        beyond = np.maximum(lo[k] - q[rows, k], q[rows, k] - hi[k])
+        found.append((int(k), int(rows.size), int(rows[0]), float(q[rows[int(np.argmax(beyond))], k])))
+    return found
+
+
+def describe_limits(name: str, value: float, q_min: float, q_max: float, prismatic: bool) -> str:
+    """``joint2 = 2.618 rad (150.0°), limits [-1.763, 1.763] rad ([-101.0°, 101.0°])``."""
+    if prismatic:
+        return f"{name} = {value:.4g} m, limits [{q_min:.4g}, {q_max:.4g}] m"
+    d = np.degrees
+    return (f"{name} = {value:.4g} rad ({d(value):.1f}°), limits [{q_min:.4g}, {q_max:.4g}] rad "
+            f"([{d(q_min):.1f}°, {d(q_max):.1f}°])")
+
+
+def check_joint_limits(path: Path, q: np.ndarray, names: Sequence[str], locate: Locate,
+                       limits: tuple) -> None:
+    """Every value within the robot's limits plus :func:`limit_margins`: ``limits`` is
+    ``(q_min, q_max, prismatic)``; the error names the first bad row, the joint, its value and
+    limits (a log scaled by mistake, or the wrong robot)."""
+    q_min, q_max, prismatic = (np.asarray(x) for x in limits)
+    margin = limit_margins(prismatic)
+    bad = limit_violations(q, q_min, q_max, margin)
+    if not bad:
+        return
+    k, count, i, _ = min(bad, key=lambda b: b[2])             # the first bad row of the file
+    total = sum(b[1] for b in bad)
+    raise InputError(f"{describe_limits(names[k], q[i, k], q_min[k], q_max[k], prismatic[k])}: "
+                     f"outside the robot's joint limits ({total} values of {len(bad)} joint(s) are)",
+                     file=path, column=names[k],
+                     expected=f"values within the limits ± {np.degrees(LIMIT_MARGIN_RAD):g}° "
+                              f"(± {LIMIT_MARGIN_M * 1e3:g} mm for a prismatic joint) — a scaled "
+                              f"log, or the wrong robot?", **locate(i))
+
+
+def limit_warnings(q: np.ndarray, names: Sequence[str], q_min, q_max, prismatic) -> list[str]:
+    """One line per joint with values beyond its limits (± :func:`limit_margins`), for
+    ``pipeline check``: how many samples, the worst value and the limits."""
+    out = []
+    for k, count, i, worst in limit_violations(q, q_min, q_max, limit_margins(prismatic)):
+        out.append(f"{count} of {len(q)} samples outside the joint limits, the worst "
+                   f"{describe_limits(names[k], worst, q_min[k], q_max[k], bool(prismatic[k]))} "
+                   f"(first at sample {i + 1}; a scaled log, or the wrong robot?)")
+    return out
+
+
 def check_position_range(path: Path, p: np.ndarray, what: str, locate: Locate, *, units: str,
                          key: str | None = None) -> None:
     """Points (N, 3) farther than any mocap volume from the origin mean wrong length units."""
@@ -284,12 +363,16 @@ def check_position_range(path: Path, p: np.ndarray, what: str, locate: Locate, *
 def header_index(path: Path, header: Sequence[str], wanted: Sequence[str], *, line: int,
                  key: str | None = None, hint: str = "") -> list[int]:
     """Indices of the ``wanted`` column names in ``header``; a missing one is an error that
-    lists what the header has."""
+    says how many columns the header has and, per missing name, the header names close to it
+    (a typo, another prefix) — never the whole header line."""
     where = {name: i for i, name in enumerate(header)}
     missing = [w for w in wanted if w not in where]
     if missing:
-        have = ", ".join(h for h in header if h) or "nothing"
+        names = [h for h in header if h]
+        close = [f"{shown(c)} for '{m}'" for m in missing
+                 for c in difflib.get_close_matches(m, names, 1, 0.6)]
+        similar = f"; similar: {', '.join(close)}" if close else ""
         raise InputError(f"column(s) {', '.join(repr(m) for m in missing)} not in the header "
-                         f"(it has: {have}){hint}", file=path, row=line, key=key,
-                         expected=f"columns {', '.join(wanted)}")
+                         f"(it has {len(names)} named columns{similar}){hint}", file=path,
+                         row=line, key=key, expected=f"columns {', '.join(wanted)}")
     return [where[w] for w in wanted]

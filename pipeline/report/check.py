@@ -65,7 +65,9 @@ def coverage_section(model, q, threshold: float, why: str, warns: list[str], png
 
 def check_session(catalog, session: str, out_dir: Path) -> tuple[list[str], list[str]]:
     """(report lines, warnings) for one raw session; writes the coverage PNG to ``out_dir``."""
-    from pipeline.io.motive import read_mocap
+    from pipeline.io.motive import read_mocap, session_assets, tool_track
+    from pipeline.io.tables import limit_warnings
+    from pipeline.io.units import take_unit_doubts
 
     spec = load_session(catalog, session)
     model = session_model(spec)
@@ -75,6 +77,7 @@ def check_session(catalog, session: str, out_dir: Path) -> tuple[list[str], list
     warns: list[str] = []
     src = read_samples(catalog, session, spec, model)
     q = src.q
+    warns += limit_warnings(q, model.joint_names, model.q_min, model.q_max, model.prismatic)
     if spec.kind == "static":
         t = None
         lines.append(f"- static table: {len(q)} poses, {src.points.shape[1]} points, frame {spec.table.frame}")
@@ -91,22 +94,24 @@ def check_session(catalog, session: str, out_dir: Path) -> tuple[list[str], list
         rate = take.metadata.get("export_frame_rate")
         lines.append(f"- mocap: {take.n_frames} frames, {take.time[-1] - take.time[0]:.2f} s, {rate} Hz, "
                      f"units {take.metadata.get('length_units')}")
-        lines += ["", "| asset | visible |", "|---|---|"]
-        assets = {**{f"body {k}": v.position for k, v in take.rigid_bodies.items()},
-                  **{f"marker {k}": v for k, v in take.markers.items()}}
-        for name, xyz in assets.items():
+        warns += take_unit_doubts(take, spec.mocap, model)
+        lines += ["", "| asset | used as | visible |", "|---|---|---|"]
+        used = session_assets(take, spec.mocap)          # labelled or not; then the other assets
+        assets = {**used, **{f"body {k}": ("", v.position) for k, v in take.rigid_bodies.items()},
+                  **{f"marker {k}": ("", v) for k, v in take.markers.items()}}
+        for name, (role, xyz) in assets.items():
             vis = float(np.mean(np.isfinite(xyz).all(axis=1)))
-            lines.append(f"| {name} | {100 * vis:.1f} % |")
-            if vis < MIN_VISIBILITY:
+            lines.append(f"| {name} | {role or '—'} | {100 * vis:.1f} % |")
+            if vis < MIN_VISIBILITY and (role or not used):
                 warns.append(f"{name} visible in only {100 * vis:.1f} % of the frames")
-        if spec.mocap.tool_body and t is not None:
+        track = tool_track(take, spec.mocap)
+        if track is not None and t is not None:
             from pipeline.stages.sync import estimate_clock
-            res = estimate_clock(take.time, take.rigid_bodies[spec.mocap.tool_body].position, t, q, model,
-                                 tool_point=model.tool_points.mean(axis=0))
+            res = estimate_clock(take.time, track, t, q, model, tool_point=model.tool_points.mean(axis=0))
             lines.append(f"- clock sync (t_robot = offset + (1 + drift)·t_mocap): offset {res.offset:.4f} s "
                          f"± {res.offset_std * 1e3:.3f} ms, drift {res.drift * 1e6:.2f} ± {res.drift_std * 1e6:.2f} ppm, "
                          f"correlation {res.correlation:.3f}")
-            warns += [f"clock sync: {w}" for w in res.warnings]
+            warns += [f"clock sync: {w}" for w in [*res.warnings, *clock_doubts(res, take.time, t)]]
             if not res.ok and not res.warnings:
                 warns.append(f"clock sync quality is low (correlation {res.correlation:.3f})")
     lines += coverage_section(model, q, SESSION_MIN_COVERAGE, "one session; the pooled dataset threshold is "
@@ -115,6 +120,27 @@ def check_session(catalog, session: str, out_dir: Path) -> tuple[list[str], list
                               out_dir / f"{session}_coverage.png", f"{session}: joint coverage")
     lines += ["## Warnings", ""] + ([f"- {w}" for w in warns] or ["- none"])
     return lines, warns
+
+
+MAX_DRIFT_PPM = 1000.0        # quartz clocks drift by tens of ppm; beyond this the estimate is wrong
+MIN_OVERLAP = 0.5             # of the take, mapped to the robot clock, inside the joint log
+
+
+def clock_doubts(res, t_mocap: np.ndarray, t_robot: np.ndarray) -> list[str]:
+    """Why a clock estimate is implausible although the fit converged: a drift no clock has, or
+    an offset that maps the take (mostly) outside the joint log."""
+    out = []
+    if not np.isfinite(res.offset):
+        return out
+    if abs(res.drift) * 1e6 > MAX_DRIFT_PPM:
+        out.append(f"drift {res.drift * 1e6:,.0f} ppm is implausible (clocks drift by less than "
+                   f"{MAX_DRIFT_PPM:g} ppm): the estimate locked onto the wrong motion")
+    a, b = np.sort(res.offset + (1.0 + res.drift) * np.array([t_mocap[0], t_mocap[-1]]))
+    inside = max(0.0, min(b, t_robot[-1]) - max(a, t_robot[0])) / max(b - a, 1e-9)
+    if inside < MIN_OVERLAP:
+        out.append(f"offset {res.offset:.3f} s puts {100 * (1 - inside):.0f} % of the take outside "
+                   f"the joint log (robot clock {t_robot[0]:.3f}–{t_robot[-1]:.3f} s)")
+    return out
 
 
 def check_dataset(catalog, cfg, name: str, out_dir: Path) -> tuple[list[str], list[str]]:

@@ -94,7 +94,7 @@ class Mocap(Strict):
 
     rate: float = Field(240.0, gt=0)                # Hz
     up_axis: Literal["y", "z"] = "y"
-    length_units: Literal["Meters", "Millimeters"] = "Millimeters"
+    length_units: Literal["Meters", "Centimeters", "Millimeters"] = "Millimeters"
     decimals: int = Field(6, ge=1, le=12)           # Motive writes 6
     float32: bool = True                            # Motive stores single precision
     quality_statistics: bool = True                 # Mean Marker Error / Marker Quality columns

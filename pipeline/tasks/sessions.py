@@ -10,8 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pipeline.config import SessionFile, load_yaml
-from pipeline.errors import InputError
+from pipeline.config import SessionFile, load_yaml, missing_session_error
 from pipeline.io.parquet import file_hash, read_parquet, write_parquet
 from pipeline.io.models import load_model, robot_files
 from pipeline.kinematics.model import RobotModel
@@ -19,10 +18,8 @@ from pipeline.kinematics.model import RobotModel
 
 def load_session(catalog, session: str) -> SessionFile:
     path = catalog.session_yaml(session)
-    if not path.exists():
-        known = ", ".join(catalog.sessions()) or "none"
-        raise InputError(f"session '{session}' not found", file=path,
-                         expected=f"a folder raw/{session}/ with session.yaml (sessions: {known})")
+    if not path.exists():           # named by the pipeline.yaml key that asks for it
+        raise missing_session_error(session, path, catalog.sessions(), catalog.config)
     return load_yaml(SessionFile, path)
 
 
