@@ -33,6 +33,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                  "Dual-robot base calibration from three-point wire-sensor measurements."),
     "plan": ("pipeline.apps.aubo.cli:command",
              "AUBO-i5 straight-line Cartesian planning vs OMPL RRTConnect."),
+    "compensate": ("pipeline.apps.compensate.cli:command",
+                   "Joints with which the calibrated robot reaches Cartesian targets, or a corrected joint program."),
 }
 
 
@@ -80,7 +82,9 @@ def main(argv=None):
     # multi-threaded OpenBLAS on small problems is up to 100× slower on 2 cores.
     threadpool_limits(1)
     try:
-        cli.main(args=argv, standalone_mode=False)
+        code = cli.main(args=argv, standalone_mode=False)   # ctx.exit(n) returns n here
+        if isinstance(code, int) and code:
+            sys.exit(code)
     except InputError as exc:
         click.echo(f"error: {exc}", err=True)
         sys.exit(2)

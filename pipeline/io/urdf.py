@@ -1,25 +1,36 @@
 """URDF files: read a serial chain (revolute, continuous, prismatic and fixed joints) into a
-DH model, and write a model as URDF.
+DH model, write a model as URDF, and write the drop-in calibrated copy of a source URDF.
 
-The XML is read with the standard library's ElementTree on purpose: the reader needs only the
-joint elements, must report the exact line of malformed XML, and must not depend on meshes
-being resolvable (yourdfpy, the URDF client the tests use, loads the written files back).
-The maths (chain → DH) is :func:`pipeline.kinematics.serial_chain.model_from_chain`.
+The XML is read with the standard library on purpose: the reader needs only the joint
+elements, must report the exact line of malformed XML, and must not depend on meshes being
+resolvable; the calibrated copy is an edit of the source *text* (expat gives the byte offset
+of every element), so everything but the changed joint origins stays byte-for-byte — comments,
+formatting, meshes, inertials, limits, transmissions, Gazebo tags. URDF clients (yourdfpy,
+Pinocchio) load the written files back in the tests.
+The maths (chain → DH, calibrated DH → chain) is in :mod:`pipeline.kinematics.serial_chain`.
 """
 from __future__ import annotations
 
+import os
+import re
 import warnings
 import xml.etree.ElementTree as ET
+import xml.parsers.expat as expat
+from dataclasses import dataclass, field
 from pathlib import Path
+from xml.sax.saxutils import escape, unescape
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from pipeline.errors import InputError
 from pipeline.geometry import make_transform
-from pipeline.kinematics.dh import trans
+from pipeline.io.files import atomic_write_text
+from pipeline.kinematics.dh import rot_z, trans
 from pipeline.kinematics.model import RobotModel
-from pipeline.kinematics.serial_chain import CONTINUOUS_LIMIT, ChainJoint, chain, fixed_parts, model_from_chain
+from pipeline.kinematics.serial_chain import (CONTINUOUS_LIMIT, ChainJoint, calibrate_chain, chain,
+                                              fixed_parts, model_from_chain)
+
 
 def _floats(text: str | None, n: int, default, where: str, file) -> np.ndarray:
     if text is None:
@@ -27,10 +38,20 @@ def _floats(text: str | None, n: int, default, where: str, file) -> np.ndarray:
     try:
         vals = np.array([float(v) for v in text.split()], dtype=float)
     except ValueError:
-        raise InputError(f"{where}: not a list of numbers: {text!r}", file=file) from None
+        raise InputError(f"{where}: not a list of numbers", file=file) from None
     if vals.shape != (n,):
-        raise InputError(f"{where}: expected {n} numbers, got {text!r}", file=file)
+        raise InputError(f"{where}: {vals.size} numbers", file=file, expected=f"{n} numbers")
     return vals
+
+
+def _attr_float(el, key: str, default, where: str, file):
+    text = el.get(key)
+    if text is None:
+        return default
+    try:
+        return float(text)
+    except ValueError:
+        raise InputError(f"{where} {key}: not a number", file=file) from None
 
 
 def origin_transform(xyz, rpy) -> np.ndarray:
@@ -38,9 +59,7 @@ def origin_transform(xyz, rpy) -> np.ndarray:
     return make_transform(Rotation.from_euler("xyz", rpy).as_matrix(), xyz)
 
 
-def parse_urdf(path: str | Path) -> dict[str, ChainJoint]:
-    """Joints of a URDF file keyed by child link."""
-    path = Path(path)
+def _root(path: Path):
     try:
         root = ET.parse(path).getroot()
     except FileNotFoundError:
@@ -49,6 +68,13 @@ def parse_urdf(path: str | Path) -> dict[str, ChainJoint]:
         raise InputError(f"malformed URDF XML: {exc}", file=path, row=exc.position[0]) from None
     if root.tag != "robot":
         raise InputError(f"root element is <{root.tag}>", file=path, expected="<robot>")
+    return root
+
+
+def parse_urdf(path: str | Path) -> dict[str, ChainJoint]:
+    """Joints of a URDF file keyed by child link."""
+    path = Path(path)
+    root = _root(path)
     joints = {}
     for j in root.findall("joint"):
         name = j.get("name", "?")
@@ -65,14 +91,18 @@ def parse_urdf(path: str | Path) -> dict[str, ChainJoint]:
         ax = j.find("axis")
         axis = _floats(ax.get("xyz") if ax is not None else None, 3, [1, 0, 0], f"joint '{name}' axis", path)
         lim = j.find("limit")
-        lower, upper, vel = -CONTINUOUS_LIMIT, CONTINUOUS_LIMIT, None
+        lower, upper, vel, effort = -CONTINUOUS_LIMIT, CONTINUOUS_LIMIT, None, None
+        where = f"joint '{name}' limit"
         if lim is not None and jtype != "continuous":
-            lower = float(lim.get("lower", 0.0))
-            upper = float(lim.get("upper", 0.0))
-        if lim is not None and lim.get("velocity") is not None:
-            vel = float(lim.get("velocity"))
+            lower = _attr_float(lim, "lower", 0.0, where, path)
+            upper = _attr_float(lim, "upper", 0.0, where, path)
+        if lim is not None:
+            vel = _attr_float(lim, "velocity", None, where, path)
+            effort = _attr_float(lim, "effort", None, where, path)
+            effort = effort if effort is not None and effort > 0 else None
         joints[child.get("link")] = ChainJoint(name, jtype, parent.get("link"), child.get("link"),
-                                              origin_transform(xyz, rpy), axis, lower, upper, vel)
+                                              origin_transform(xyz, rpy), axis, lower, upper, vel,
+                                              effort)
     return joints
 
 
@@ -86,38 +116,74 @@ def model_from_urdf(path: str | Path, base_link: str, tip_link: str, name: str |
 
 
 # --------------------------------------------------------------------------- export
-def _origin_xml(T: np.ndarray) -> str:
+def _attr(text: str) -> str:
+    """An XML attribute value, quoted and escaped (``R&D <arm>`` → ``"R&amp;D &lt;arm&gt;"``)."""
+    return '"' + escape(str(text), {'"': "&quot;"}) + '"'
+
+
+def _rpy(R: np.ndarray) -> np.ndarray:
     with warnings.catch_warnings():  # gimbal lock: scipy zeroes one angle, the rotation stays exact
         warnings.simplefilter("ignore", UserWarning)
-        rpy = Rotation.from_matrix(T[:3, :3]).as_euler("xyz")
+        return Rotation.from_matrix(R).as_euler("xyz")
+
+
+def _origin_xml(T: np.ndarray, close: str = "/>") -> str:
     f = " ".join
     return (f'<origin xyz="{f(repr(float(v)) for v in T[:3, 3])}" '
-            f'rpy="{f(repr(float(v)) for v in rpy)}"/>')
+            f'rpy="{f(repr(float(v)) for v in _rpy(T[:3, :3]))}"{close}')
+
+
+def _inertial_xml(x: np.ndarray, T_link_frame: np.ndarray) -> str:
+    """``<inertial>`` of one row of :attr:`RobotModel.inertials` (given in the frame that
+    ``T_link_frame`` places in the link frame)."""
+    T = T_link_frame @ trans(*x[1:4])
+    names = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+    inertia = " ".join(f'{k}="{float(v)!r}"' for k, v in zip(names, x[4:]))
+    return (f"<inertial>{_origin_xml(T)}<mass value=\"{float(x[0])!r}\"/>"
+            f"<inertia {inertia}/></inertial>")
 
 
 def to_urdf(model: RobotModel) -> str:
     """URDF text of the model: ``world → base_link → link1 … linkN → dh_frame_n → tool``,
-    plus one fixed child link ``tool_point_k`` per tool point."""
+    plus one fixed child link ``tool_point_k`` per tool point.
+
+    Limits: position limits and, where the model has them (``max_velocity`` / ``effort`` of the
+    robot config, or a URDF source's ``<limit>``), velocity and effort limits; URDF requires
+    both attributes, so an unknown one is written as ``0`` and said so in a comment (never a
+    made-up value). Inertials (``inertial:`` per joint of the robot config) go to the link the
+    joint moves. Names are XML-escaped.
+    """
     C = fixed_parts(model)
     n = model.n_joints
-    lines = ['<?xml version="1.0"?>', f'<robot name="{model.name}">',
-             '  <link name="world"/>', '  <link name="base_link"/>',
-             '  <joint name="world_to_base" type="fixed"><parent link="world"/>'
-             f'<child link="base_link"/>{_origin_xml(model.T_world_base)}</joint>']
+    lines = ['<?xml version="1.0"?>', f'<robot name={_attr(model.name)}>']
+    unknown = [k for k, v in (("velocity", model.v_max), ("effort", model.effort)) if v is None]
+    if unknown:
+        lines.append(f"  <!-- {' and '.join(unknown)} limits: not in the robot config, written as 0 (unknown) -->")
+    lines += ['  <link name="world"/>', '  <link name="base_link"/>',
+              '  <joint name="world_to_base" type="fixed"><parent link="world"/>'
+              f'<child link="base_link"/>{_origin_xml(model.T_world_base)}</joint>']
     parent = "base_link"
     for i in range(n):
         if model.convention == "standard_dh":
             origin = np.eye(4) if i == 0 else C[i - 1]
+            # link i+1 = ^0T_i · M(q); the joint frame F = link · Rz(θ) Tz(d)
+            link_F = rot_z(model.theta[i]) @ trans(z=model.d[i])
         else:
             origin = C[i]
+            link_F = np.eye(4)  # link = DH frame i = F_i
         link = f"link{i + 1}"
         jtype = "prismatic" if model.joint_types[i] == "prismatic" else "revolute"
-        vel = 1.0 if model.v_max is None else float(model.v_max[i])
-        lines.append(f'  <link name="{link}"/>')
-        lines.append(f'  <joint name="{model.joint_names[i]}" type="{jtype}"><parent link="{parent}"/>'
+        vel = 0.0 if model.v_max is None else float(model.v_max[i])
+        eff = 0.0 if model.effort is None else float(model.effort[i])
+        row = None if model.inertials is None else model.inertials[i]
+        if row is not None and np.isfinite(row).all():
+            lines.append(f'  <link name="{link}">{_inertial_xml(row, link_F)}</link>')
+        else:
+            lines.append(f'  <link name="{link}"/>')
+        lines.append(f'  <joint name={_attr(model.joint_names[i])} type="{jtype}"><parent link="{parent}"/>'
                      f'<child link="{link}"/>{_origin_xml(origin)}<axis xyz="0 0 1"/>'
                      f'<limit lower="{float(model.q_min[i])!r}" upper="{float(model.q_max[i])!r}" '
-                     f'effort="100.0" velocity="{vel!r}"/></joint>')
+                     f'effort="{eff!r}" velocity="{vel!r}"/></joint>')
         parent = link
     last = C[-1] if model.convention == "standard_dh" else np.eye(4)
     lines.append(f'  <link name="dh_frame_{n}"/>')
@@ -133,3 +199,177 @@ def to_urdf(model: RobotModel) -> str:
     lines.append("</robot>")
     return "\n".join(lines) + "\n"
 
+
+# --------------------------------------------------------------------------- calibrated copy
+@dataclass
+class _Element:
+    start: int                   # byte offset of '<'
+    tag_end: int = -1            # byte offset after the start tag's '>'
+    self_closing: bool = False
+    attrs: dict = field(default_factory=dict)
+    origin: "_Element | None" = None
+
+
+def _tag_end(data: bytes, start: int) -> int:
+    """Offset after the '>' closing the start tag at ``start`` (quotes honoured)."""
+    quote = None
+    for i in range(start + 1, len(data)):
+        c = data[i]
+        if quote is not None:
+            if c == quote:
+                quote = None
+        elif c in (0x22, 0x27):
+            quote = c
+        elif c == 0x3E:
+            return i + 1
+    raise ValueError("unterminated tag")
+
+
+def _scan(data: bytes, path: Path):
+    """Joints (by name, each with its ``<origin>``), link names, mesh elements and the offset of
+    ``</robot>``, with byte positions in ``data``."""
+    p = expat.ParserCreate()
+    stack: list[str] = []
+    joints: dict[str, _Element] = {}
+    links: set[str] = set()
+    meshes: list[_Element] = []
+    end_robot = [-1]
+    current: list[_Element | None] = [None]
+
+    def element(attrs):
+        el = _Element(p.CurrentByteIndex, attrs=dict(attrs))
+        el.tag_end = _tag_end(data, el.start)
+        el.self_closing = data[el.tag_end - 2:el.tag_end] == b"/>"
+        return el
+
+    def start(name, attrs):
+        depth = len(stack)
+        stack.append(name)
+        if depth == 1 and name == "joint":
+            current[0] = joints[attrs.get("name", "?")] = element(attrs)
+        elif depth == 1 and name == "link":
+            links.add(attrs.get("name", "?"))
+        elif depth == 2 and name == "origin" and stack[1] == "joint" and current[0] is not None:
+            current[0].origin = element(attrs)
+        elif name == "mesh" and "filename" in attrs:
+            meshes.append(element(attrs))
+
+    def end(name):
+        stack.pop()
+        if name == "robot" and not stack:
+            end_robot[0] = p.CurrentByteIndex
+
+    p.StartElementHandler, p.EndElementHandler = start, end
+    try:
+        p.Parse(data, True)
+    except expat.ExpatError as exc:
+        raise InputError(f"malformed URDF XML: {exc}", file=path, row=exc.lineno) from None
+    return joints, links, meshes, end_robot[0]
+
+
+_FILENAME = re.compile(rb"""(\bfilename\s*=\s*)(["'])(.*?)\2""", re.S)
+
+
+def _relocated(value: str, source_dir: Path, out_dir: Path) -> str:
+    if "://" in value or os.path.isabs(value):
+        return value                     # package://, file://, absolute: valid anywhere
+    return os.path.relpath(source_dir / value, out_dir)
+
+
+def calibrated_urdf(source_urdf_path: str | Path, base_link: str, tip_link: str,
+                    nominal_model: RobotModel, calibrated_model: RobotModel, *,
+                    keep_base: bool = False, out_dir: str | Path | None = None) -> str:
+    """The source URDF with the calibration in it, as text: a drop-in replacement.
+
+    Only the ``<origin>`` of each moving joint of the chain ``base_link → tip_link`` changes
+    (:func:`pipeline.kinematics.serial_chain.calibrate_chain`: every link keeps its place on
+    its body, the axes stay as written), and one fixed link ``tool_point_<k>`` per calibrated
+    tool point is added under ``tip_link`` (position: the tool point; orientation: the model's
+    tool frame). Everything else — links, meshes, inertials, limits, effort, other joints,
+    comments, formatting — is the source's, byte for byte; with ``out_dir`` (where the copy will
+    be written), relative mesh file names are rewritten to stay valid from there. The URDF FK
+    from ``base_link`` equals the calibrated model's FK (``W⁻¹ ·`` it when the robot config
+    placed the chain elsewhere with ``T_world_base``; ``keep_base`` keeps the nominal base).
+    ``nominal_model`` must be the model of this chain (as :func:`model_from_urdf` reads it).
+    """
+    path = Path(source_urdf_path)
+    _root(path)                                       # clear errors for a missing / bad file
+    ch = chain(parse_urdf(path), base_link, tip_link, file=path)
+    result = calibrate_chain(ch, nominal_model, calibrated_model, keep_base=keep_base, file=path)
+    data = path.read_bytes()
+    joints, links, meshes, end_robot = _scan(data, path)
+    for k in range(calibrated_model.n_tool_points):
+        for nm, kind, names in ((f"tool_point_{k + 1}", "link", links),
+                                (f"tool_point_{k + 1}_fixed", "joint", joints)):
+            if nm in names:
+                raise InputError(f"the source URDF already has a {kind} named '{nm}'", file=path,
+                                 expected="no tool_point_<k> links: they are added by the calibration")
+    edits: list[tuple[int, int, bytes]] = []         # (start, end, replacement)
+    for name, T in result.origins.items():
+        el = joints[name]
+        if el.origin is None:                         # no <origin>: insert one after <joint …>
+            edits.append((el.tag_end, el.tag_end, _origin_xml(T).encode()))
+        else:
+            close = "/>" if el.origin.self_closing else ">"
+            edits.append((el.origin.start, el.origin.tag_end, _origin_xml(T, close).encode()))
+    if out_dir is not None:
+        src_dir, dst = path.resolve().parent, Path(out_dir).resolve()
+        for el in meshes:
+            tag = data[el.start:el.tag_end]
+            m = _FILENAME.search(tag)
+            value = unescape(m.group(3).decode("utf-8"), {"&quot;": '"', "&apos;": "'"})
+            new = _relocated(value, src_dir, dst)
+            if new != value:
+                a, b = el.start + m.start(3), el.start + m.end(3)
+                edits.append((a, b, escape(new, {'"': "&quot;", "'": "&apos;"}).encode()))
+    changed = ", ".join(result.origins)
+    added = [f"<!-- calibrated copy (pipeline): the origins of joints {escape(changed)} carry the "
+             "calibrated model; tool points added below -->"]
+    for k, T in enumerate(result.tool_frames):
+        nm = f"tool_point_{k + 1}"
+        added.append(f'<link name="{nm}"/>')
+        added.append(f'<joint name="{nm}_fixed" type="fixed"><parent link={_attr(tip_link)}/>'
+                     f'<child link="{nm}"/>{_origin_xml(T)}</joint>')
+    edits.append((end_robot, end_robot, ("  " + "\n  ".join(added) + "\n").encode()))
+    out = bytearray(data)
+    for a, b, text in sorted(edits, key=lambda e: e[0], reverse=True):
+        out[a:b] = text
+    try:
+        return out.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text (byte {exc.start})", file=path,
+                         expected="a UTF-8 URDF file") from None
+
+
+def write_calibrated_urdf(path: str | Path, source_urdf_path: str | Path, base_link: str,
+                          tip_link: str, nominal_model: RobotModel, calibrated_model: RobotModel, *,
+                          keep_base: bool = False) -> Path:
+    """Write :func:`calibrated_urdf` to ``path`` atomically (relative mesh paths rewritten for
+    ``path``'s folder), e.g. ``reports/<dataset>/calibrated.urdf``."""
+    path = Path(path)
+    text = calibrated_urdf(source_urdf_path, base_link, tip_link, nominal_model, calibrated_model,
+                           keep_base=keep_base, out_dir=path.parent)
+    return atomic_write_text(path, text)
+
+
+def export_calibrated_urdf(robot: str | Path, calibrated_model: RobotModel, path: str | Path, *,
+                           catalog=None, keep_base: bool = False) -> Path | None:
+    """``calibrated.urdf`` for a robot whose config names a URDF chain (``urdf: {file,
+    base_link, tip_link}``): the nominal model and the source URDF come from the robot config
+    (a name in ``configs/robots/`` or a YAML path; ``catalog`` for the project). Returns the
+    path written, or ``None`` for a DH-only robot (nothing to write: its ``model.urdf`` is the
+    URDF). The one call a DAG task needs after ``export_model``."""
+    from pipeline.catalog import Catalog
+    from pipeline.config import ModelFile, load_yaml
+    from pipeline.io.models import model_from_spec
+
+    cfg = (catalog or Catalog.default()).robot_config(robot)
+    spec = load_yaml(ModelFile, cfg)
+    if spec.urdf is None:
+        return None
+    source = Path(spec.urdf.file)
+    if not source.is_absolute():
+        source = (Path(cfg).parent / source).resolve()
+    nominal = model_from_spec(spec, cfg)
+    return write_calibrated_urdf(path, source, spec.urdf.base_link, spec.urdf.tip_link, nominal,
+                                 calibrated_model, keep_base=keep_base)

@@ -51,6 +51,13 @@ class RobotModel:
     T_last_tool: np.ndarray = field(default_factory=lambda: np.eye(4))
     T_world_base: np.ndarray = field(default_factory=lambda: np.eye(4))
     v_max: np.ndarray | None = None
+    #: ``(n,)`` joint effort limits (N·m / N), for URDF export only; ``None`` when unknown
+    effort: np.ndarray | None = None
+    #: ``(n, 10)`` inertial of the body moved by each joint — mass (kg), centre of mass (m) and
+    #: inertia about it (kg·m², ``ixx ixy ixz iyy iyz izz``) in the joint frame ``F_i``
+    #: (:func:`pipeline.kinematics.serial_chain.joint_frames`; a NaN row: not given); for URDF
+    #: export only, ``None`` when no joint has one
+    inertials: np.ndarray | None = None
 
     def __post_init__(self):
         n = len(self.joint_names)
@@ -69,6 +76,10 @@ class RobotModel:
             set_(self, key, arr)
         if self.v_max is not None:
             set_(self, "v_max", _frozen(self.v_max, (n,)))
+        if self.effort is not None:
+            set_(self, "effort", _frozen(self.effort, (n,)))
+        if self.inertials is not None:
+            set_(self, "inertials", _frozen(self.inertials, (n, 10)))
         tp = _frozen(self.tool_points)
         if tp.ndim == 1:
             tp = _frozen(tp, (1, 3))

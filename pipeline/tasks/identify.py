@@ -1,6 +1,7 @@
 """The identify task of a dataset (the shell around :mod:`pipeline.identify`): run the dataset's
-method (:mod:`pipeline.tasks.methods`), export every model (``model.yaml``, ``model.urdf``) and
-the parameter table, and return the models' records (METHOD.md §5, DESIGN.md §5–§6)."""
+method (:mod:`pipeline.tasks.methods`), export every model (``model.yaml``, ``model.urdf``, and
+``calibrated.urdf`` for a robot that came from a URDF) and the parameter table, and return the
+models' records (METHOD.md §5, DESIGN.md §5–§6)."""
 from __future__ import annotations
 
 import pandas as pd
@@ -8,7 +9,9 @@ import pandas as pd
 from pipeline.config import DatasetSpec
 from pipeline.io.models import export_model
 from pipeline.io.parquet import write_parquet
+from pipeline.io.urdf import export_calibrated_urdf
 from pipeline.tasks import methods
+from pipeline.tasks.sessions import load_session
 
 
 def identify_dataset(ctx, task, *upstream):
@@ -20,13 +23,18 @@ def identify_dataset(ctx, task, *upstream):
     fitted = method.fit(cat, name, spec, task.params.get("root"))
     if not fitted:
         return {"dataset": name, "method": spec.method, "models": []}
-    models = []
+    robot = load_session(cat, spec.sessions[0]).robot
+    models, files = [], []
     for f in fitted:
         out_dir = cat.report_dir(name) if f.label == "pooled" else cat.report_dir(name) / f.label
         y, u = export_model(f.model, out_dir, std=f.std, source=f.source)
+        # a robot that came from a URDF also gets the drop-in copy of that URDF (its base stays
+        # the robot's: a base identified here is the measurement frame's, not the robot's)
+        drop_in = export_calibrated_urdf(robot, f.model, out_dir / "calibrated.urdf", keep_base=True)
+        files += [str(drop_in)] if drop_in else []
         models.append(f.record.replace(model_yaml=str(y), model_urdf=str(u)).to_dict())
         for table, (df, units) in f.tables.items():
             write_parquet(df, cat.results_file(table), units=units, dataset=name)
     write_parquet(pd.concat([f.parameters for f in fitted], ignore_index=True), cat.results_file(f"{name}_parameters"),
                   units=methods.PARAMETER_UNITS, dataset=name, method=spec.method)
-    return {"dataset": name, "method": spec.method, "models": models}
+    return {"dataset": name, "method": spec.method, "models": models, "files": files}
