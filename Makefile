@@ -1,6 +1,6 @@
 # Kinematic calibration pipeline — entry points.
 #   make all    set up the environment, generate default recordings if raw/ is empty, run everything
-#   make test   set up the environment and run the test suite
+#   make test   set up the environment and run the test suite (slow tests only in CI / make test-all)
 #   make bench  run the benchmarks (tables printed, JSON in reports/benchmarks/)
 SHELL := /bin/bash
 PYTHON ?= python3
@@ -13,7 +13,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 export MPLBACKEND ?= Agg
 
-.PHONY: setup all test bench clean raw
+.PHONY: setup all test test-all bench clean raw
 
 setup: $(STAMP)
 
@@ -29,6 +29,10 @@ all: setup
 
 test: setup
 	$(PY) -m pytest -n 2 --dist loadfile tests
+
+# every test, the slow fault campaign included (what CI runs: CI=true)
+test-all: setup
+	RUN_SLOW=1 $(PY) -m pytest -n 2 --dist loadfile tests
 
 raw: setup
 	$(PY) -m pipeline simulate --config configs/simulation.yaml --raw raw/

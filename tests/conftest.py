@@ -53,3 +53,14 @@ def assert_input_error(call, path, match: list[str]):
     for part in match:
         assert part in msg, f"{part!r} not in {msg!r}"
     return info.value
+
+
+# Tests marked `slow` (the fault campaign, whole-pipeline recoveries) run in CI (CI=true) and
+# with RUN_SLOW=1 (`make test-all`); a local `make test` skips them to stay under 3 minutes.
+def pytest_collection_modifyitems(config, items):
+    if os.environ.get("CI") or os.environ.get("RUN_SLOW"):
+        return
+    skip = pytest.mark.skip(reason="slow: runs in CI and with RUN_SLOW=1 (make test-all)")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)

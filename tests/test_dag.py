@@ -100,10 +100,10 @@ def _ok(ctx, task, *up):
 
 
 def test_failures_are_isolated_and_reported(tmp_path):
-    ctx = Context(Catalog(tmp_path / "raw", tmp_path / "processed", tmp_path / "reports", tmp_path / "c.yaml"), None,
+    ctx = Context(Catalog(tmp_path / "raw", tmp_path / "processed", tmp_path / "reports", tmp_path / "c.yaml"),
                   verbose=False)
     tasks = {"a": Task("a", _boom), "b": Task("b", _ok, ["a"]), "c": Task("c", _ok),
-             "r": Task("r", _ok, ["b", "c"], kind="report")}
+             "r": Task("r", _ok, ["b", "c"], kind="report", needs=[])}
     res = run_graph(ctx, tasks, scheduler="sync")
     assert res["a"]["status"] == "failed" and "broken on purpose" in res["a"]["error"]
     assert res["b"]["status"] == "skipped" and res["c"]["status"] == "ran" and res["r"]["status"] == "ran"

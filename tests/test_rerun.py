@@ -154,8 +154,9 @@ def test_error_series_and_arrows_are_the_validation_errors(project):
         np.testing.assert_allclose(np.concatenate(column(series, "Scalars:scalars")), e[keep])
     # the arrows are what validation measured: ‖predicted − target‖ = error, ×ARROW_SCALE, ending on the target
     pooled = next(m for m in load_yaml_payload(ctx, "P1")["models"] if m["label"] == "pooled")
-    g = R.validation_geometry(cat, load_model(pooled["model_yaml"]), "sph_P2_r1", pooled["frame"],
-                              pooled["tool_nominal"], pooled.get("align") or "auto")
+    from pipeline.tasks.validate import validation_points    # recomputed here, independently of the recording
+    g = validation_points(cat, load_model(pooled["model_yaml"]), "sph_P2_r1", pooled["frame"],
+                          pooled["tool_nominal"], pooled.get("align") or "auto")
     e = errors[(errors.validation == "sph_P2_r1") & (errors.model == "pooled")]["error"].to_numpy()
     np.testing.assert_allclose(np.linalg.norm(g["predicted"] - g["target"], axis=-1).ravel(), e, rtol=1e-9, atol=1e-12)
     arrows = rrd["/robot/validation/sph_P2_r1/errors_x100/calibrated"]["static"]
@@ -345,3 +346,31 @@ def test_axes_of_the_model_match_joint_axes():
     assert R.decimate(5, 10).tolist() == [0, 1, 2, 3, 4] and R.decimate(100, 3).tolist() == [0, 50, 99]
     assert R.rows_per_session(3) == R.MAX_ROWS and R.rows_per_session(18) * 18 <= R.TOTAL_ROWS
     assert R.rows_per_session(1000) == R.MIN_ROWS
+
+
+def rrd_content(path) -> list:
+    """The recording's content in file order, without rerun's own row ids (time-based TUIDs
+    the SDK draws for every row; they are the only part of a file that differs between runs)."""
+    from rerun.chunk import RrdReader
+
+    out = []
+    for c in RrdReader(path).stream():
+        rb = c.to_record_batch().to_pydict()
+        rb.pop("rerun.controls.RowId", None)
+        out.append((c.entity_path, c.is_static, rb))
+    return out
+
+
+def test_recordings_are_reproducible(project, tmp_path):
+    """Same inputs, same recording: the recording id, entities, timelines and values are
+    identical between two writes (issue 14 item 15); only the SDK's row ids differ."""
+    from rerun.chunk import RrdReader
+
+    ctx, _ = project
+    payload = load_yaml_payload(ctx, "P1")
+    a = R.write_recording(ctx, payload, tmp_path / "a.rrd")
+    b = R.write_recording(ctx, payload, tmp_path / "b.rrd")
+    assert a["entities"] == b["entities"]
+    assert rrd_content(tmp_path / "a.rrd") == rrd_content(tmp_path / "b.rrd")
+    ids = {RrdReader(p).recordings()[0].recording_id for p in (tmp_path / "a.rrd", tmp_path / "b.rrd")}
+    assert len(ids) == 1

@@ -5,8 +5,8 @@ Every task is a function of its config slice (``Task.params``), its input files 
 results, identified by a **fingerprint**: the hash of the code version, the task key, the slice,
 the content of its input files and its upstream fingerprints. A task is served from the cache
 only when the fingerprint recorded in ``processed/_manifest/<task>.json`` matches **and** every
-declared output is still the file that task wrote (size, and the sha256 when the modification
-time changed); else it reruns. The record is written only after all outputs were renamed into
+declared output (and every file its payload lists under ``files``) is still the file that task
+wrote (size, and the sha256 when the modification time changed); else it reruns. The record is written only after all outputs were renamed into
 place, and removed before a task reruns, so a run killed at any moment leaves either a complete,
 recorded task or one the next run redoes. A task that fails has its declared outputs removed
 (no stale model next to a FAILED verdict) and its dependants skipped; every other branch
@@ -113,11 +113,18 @@ def outputs_intact(recorded: list, outputs: list[Path]) -> bool:
     return True
 
 
-def remove_outputs(task: Task) -> None:
-    """A failed task leaves none of its declared outputs behind (the previous run's would be
-    read as this run's result)."""
-    for o in task.outputs:
+def remove_outputs(task: Task, recorded: list = ()) -> None:
+    """A failed task leaves none of its outputs behind — the declared ones and those its last
+    successful run recorded — or the previous run's would be read as this run's result."""
+    for o in list(task.outputs) + [r["path"] for r in recorded if isinstance(r, dict) and "path" in r]:
         Path(o).unlink(missing_ok=True)
+
+
+def _read_record(mpath: Path) -> dict:
+    try:
+        return json.loads(mpath.read_text()) if mpath.exists() else {}
+    except (OSError, json.JSONDecodeError):
+        return {}
 
 
 def execute(ctx: Context, task: Task, *upstream: dict) -> dict:
@@ -131,19 +138,18 @@ def execute(ctx: Context, task: Task, *upstream: dict) -> dict:
         if not why:     # skipped because of a failure further up: carry that error
             why = "; ".join(str(u.get("error", "")) for u in upstream if u["key"] in bad)
         mpath = _manifest_path(ctx, task.key)
+        remove_outputs(task, _read_record(mpath).get("outputs") or [])
         mpath.unlink(missing_ok=True)
-        remove_outputs(task)
         return _report(ctx, {"key": task.key, "kind": task.kind, "status": "skipped",
                              "error": f"upstream failed: {', '.join(bad)}" + (f" ({why})" if why else ""),
                              "seconds": 0.0})
     fp = fingerprint(task, list(upstream))
     mpath = _manifest_path(ctx, task.key)
-    if not ctx.force and mpath.exists():
-        try:
-            rec = json.loads(mpath.read_text())
-        except (OSError, json.JSONDecodeError):
-            rec = {}
-        if rec.get("fingerprint") == fp and outputs_intact(rec.get("outputs") or [], task.outputs):
+    rec = _read_record(mpath)
+    recorded = rec.get("outputs") or []
+    if not ctx.force and rec:
+        extra = [Path(r["path"]) for r in recorded if isinstance(r, dict) and Path(r["path"]) not in set(map(Path, task.outputs))]
+        if rec.get("fingerprint") == fp and outputs_intact(recorded, list(task.outputs) + extra):
             return _report(ctx, {"key": task.key, "kind": task.kind, "status": "cached", "fingerprint": fp,
                                  "payload": rec.get("payload", {}), "seconds": time.perf_counter() - t0})
     mpath.unlink(missing_ok=True)      # the outputs are about to change: never trust the old record
@@ -153,13 +159,14 @@ def execute(ctx: Context, task: Task, *upstream: dict) -> dict:
         missing = [str(o) for o in task.outputs if not Path(o).is_file()]
         if missing and not task.tolerant:      # a report may leave out what failed upstream
             raise RuntimeError(f"task did not write its declared outputs: {missing}")
-        outputs = [output_record(Path(o)) for o in task.outputs if Path(o).is_file()]
+        written = list(task.outputs) + [Path(f) for f in payload.get("files", [])]   # + what it reported writing
+        outputs = [output_record(Path(o)) for o in dict.fromkeys(written) if Path(o).is_file()]
     except InputError as exc:
-        remove_outputs(task)
+        remove_outputs(task, recorded)
         return _report(ctx, {"key": task.key, "kind": task.kind, "status": "failed", "error": str(exc),
                              "seconds": time.perf_counter() - t0})
     except Exception as exc:  # noqa: BLE001 - one broken dataset must not stop the others
-        remove_outputs(task)
+        remove_outputs(task, recorded)
         tb = traceback.format_exc(limit=3)
         return _report(ctx, {"key": task.key, "kind": task.kind, "status": "failed",
                              "error": f"{type(exc).__name__}: {exc}", "traceback": tb,

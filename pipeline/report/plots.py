@@ -351,31 +351,25 @@ def dataset_coverage(catalog, sessions: list[str], cache: dict | None = None, bi
             "groups": groups, "lo": lo, "hi": hi}
 
 
-def tool_paths(catalog, entry_sessions: list[str], model_entry: dict, nominal_entry: dict,
-               nominal_cache: dict | None = None) -> dict | None:
-    """Measured, nominal and calibrated tool positions ``(N, 3)`` (m, first tool point) on the
-    sessions of one mocap validation set, each model registered and tool-fitted exactly as
-    validation scores it (:func:`pipeline.datasets.validation_points`, via
-    :func:`pipeline.report.rerun_rec.validation_geometry`). ``None`` for closed-chain sets."""
-    from pipeline.report.rerun_rec import model_file, nominal_model, validation_geometry
-
-    nominal_cache = {} if nominal_cache is None else nominal_cache
-    out = {"measured": [], "nominal": [], "calibrated": [], "session": []}
-    for s in entry_sessions:
-        if session_kind(catalog, s) == "sphere":
+def tool_paths(entry: str, calibrated, nominal, label: str) -> dict | None:
+    """Measured, nominal and calibrated tool positions ``(N, 3)`` (m, first tool point) on one
+    mocap validation set, read from the validation errors (``<dataset>_errors.parquet``: the
+    predicted and target point of every scored sample — nothing is re-validated here).
+    ``None`` when either model was not scored on ``entry``."""
+    def first_point(df, lab):
+        if df is None or df.empty or "px" not in df:
             return None
-        if s not in nominal_cache:
-            nominal_cache[s] = validation_geometry(catalog, nominal_model(catalog, s), s, nominal_entry.get("frame", "nominal"),
-                                                   nominal_entry.get("tool_nominal"), nominal_entry.get("align") or "auto")
-        nom = nominal_cache[s]
-        cal = validation_geometry(catalog, model_file(model_entry["model_yaml"]), s, model_entry.get("frame", "base"),
-                                  model_entry.get("tool_nominal"), model_entry.get("align") or "auto")
-        out["measured"].append(cal["target"][:, 0])
-        out["calibrated"].append(cal["predicted"][:, 0])
-        out["nominal"].append(nom["predicted"][:, 0])
-        out["session"] += [s] * len(cal["q"])
-        out["points"] = cal["target"].shape[1]
-    return {k: (np.concatenate(v) if k in ("measured", "nominal", "calibrated") else v) for k, v in out.items()}
+        g = df[(df.validation == entry) & (df.model == lab)]
+        return g[g["point"] == 0] if "point" in g else g
+
+    cal, nom = first_point(calibrated, label), first_point(nominal, "nominal")
+    if cal is None or nom is None or cal.empty or len(cal) != len(nom):
+        return None
+    points = int(calibrated[(calibrated.validation == entry) & (calibrated.model == label)]["point"].max()) + 1 \
+        if "point" in calibrated else 1
+    return {"measured": cal[["tx", "ty", "tz"]].to_numpy(), "calibrated": cal[["px", "py", "pz"]].to_numpy(),
+            "nominal": nom[["px", "py", "pz"]].to_numpy(), "session": cal["session"].astype(str).tolist(),
+            "points": points}
 
 
 # --------------------------------------------------------------------------- figures

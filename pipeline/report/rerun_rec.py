@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import re
 import time
-import uuid
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
-from pipeline.io.files import atomic_path
+from pipeline.io.parquet import read_parquet
 
 APP_ID = "cobot-calib"
 MAX_ROWS = 2000         # rows per session stream (joint log, mocap frames, base frames) …
@@ -105,7 +105,7 @@ def nominal_model(catalog, session: str):
 
 
 def with_session_tool(catalog, model, session: str, tool_nominal):
-    """:func:`pipeline.datasets._with_session_tool` with the cached nominal tool."""
+    """:func:`pipeline.tasks.validate._with_session_tool` with the cached nominal tool."""
     from pipeline.tasks.validate import _with_session_tool
 
     return _with_session_tool(model, nominal_model(catalog, session).tool_points, tool_nominal)
@@ -349,26 +349,33 @@ def base_streams(rec, s: str, base, nominal, cal, rows: int = MAX_ROWS) -> dict[
     return counts
 
 
-def validation_geometry(catalog, model, session: str, model_frame: str, tool_nominal=None,
-                        align: str = "auto") -> dict:
-    """:func:`pipeline.tasks.validate.validation_points` (what validation compares, as points);
-    ``‖predicted − target‖`` raveled is the session's error column in
-    ``<dataset>_errors.parquet`` (checked by the caller)."""
-    from pipeline.tasks.validate import validation_points
-
-    return validation_points(catalog, model, session, model_frame, tool_nominal, align)
-
-
 NOMINAL_ENTRY = {"label": "nominal", "model_yaml": None, "frame": "nominal"}
 
 
+def scored_model(catalog, rec: dict, scored: pd.DataFrame | None, entry: str, session: str):
+    """The model the validation scored on one session (its registered base and fitted tool, from
+    ``<dataset>_scored_models.parquet``), or ``None`` when that was not recorded."""
+    if scored is None or scored.empty:
+        return None
+    row = scored[(scored.validation == entry) & (scored.model == rec["label"]) & (scored.session == session)]
+    if row.empty:
+        return None
+    base = model_file(rec["model_yaml"]) if rec.get("model_yaml") else nominal_model(catalog, session)
+    T = np.asarray(row.iloc[0]["T_world_base"], float).reshape(4, 4)
+    tool = np.asarray(row.iloc[0]["tool_points"], float).reshape(-1, 3)
+    return base.replace(T_world_base=T).with_tool_points(tool)
+
+
 def validation_streams(rec, ctx, entry: str, payload: dict, nominal_errors, errors, notes: list[str],
-                       nominal_entry: dict | None = None) -> dict[str, int]:
+                       nominal_entry: dict | None = None, scored: dict | None = None) -> dict[str, int]:
     """One validation set: per-sample errors of every model (``/errors/<entry>/<model>``), and
     for the nominal and the calibrated (pooled) model the skeletons at the validation samples
-    and the error arrows (``/robot/validation/<entry>/…``). ``nominal_entry``: the nominal's
-    models entry of its validate payload (its frame decides the registration)."""
+    and the error arrows (``/robot/validation/<entry>/…``). Everything comes from the validate
+    task's outputs (``errors``: per-sample errors with predicted and target points; ``scored``:
+    ``{"nominal" | "calibrated": the scored models}``); nothing is re-validated here."""
     import rerun as rr
+
+    from pipeline.tasks.validate import validation_samples
 
     cat = ctx.catalog
     e = part(entry)
@@ -387,35 +394,40 @@ def validation_streams(rec, ctx, entry: str, payload: dict, nominal_errors, erro
     nom = nominal_entry or NOMINAL_ENTRY
     sessions = ctx.scope.validation_sessions(entry)
     recorded = {"nominal": nominal_errors, "calibrated": errors}
+    scored = scored or {}
     for label, color in (("nominal", NOMINAL), ("calibrated", CALIBRATED)):
         m = nom if label == "nominal" else pooled
-        if m is None or (label == "calibrated" and not m.get("model_yaml")):
-            continue
-        geos = [validation_geometry(cat, model_file(m["model_yaml"]) if m.get("model_yaml") else nominal_model(cat, s),
-                                    s, m.get("frame", "base"), m.get("tool_nominal"), m.get("align") or "auto")
-                for s in sessions]
         df = recorded[label]
-        if df is not None:
-            scored = df[(df.validation == entry) & (df.model == m["label"])]["error"].to_numpy()
-            mine = np.concatenate([np.linalg.norm(g["predicted"] - g["target"], axis=-1).ravel() for g in geos])
-            if scored.shape != mine.shape or not np.allclose(mine, scored, rtol=1e-6, atol=1e-9, equal_nan=True):
-                notes.append(f"**the {label} error arrows on `{entry}` differ from the validation errors** "
-                             "(the recording re-derives them: see `validation_geometry`)")
-        k = np.array([g["predicted"].shape[1] for g in geos])          # points per configuration
-        first_pose = np.concatenate([[0], np.cumsum([len(g["q"]) for g in geos])])
+        if m is None or df is None or (label == "calibrated" and not m.get("model_yaml")):
+            continue
+        rows = df[(df.validation == entry) & (df.model == m["label"])]
+        if rows.empty:
+            continue
+        models = [scored_model(cat, m, scored.get(label), entry, s) for s in sessions]
+        if any(x is None for x in models):
+            notes.append(f"no scored {label} model on `{entry}`: skeletons and arrows skipped")
+            continue
+        qs = [validation_samples(cat, s) for s in sessions]
+        k = np.array([mm.n_tool_points for mm in models])          # points per configuration
+        first_pose = np.concatenate([[0], np.cumsum([len(q) for q in qs])])
         first_sample = np.concatenate([[0], np.cumsum(np.diff(first_pose) * k)])
+        if first_sample[-1] != len(rows):
+            notes.append(f"the {label} validation errors on `{entry}` do not match its samples: arrows skipped")
+            continue
+        pred_all = rows[["px", "py", "pz"]].to_numpy()
+        target_all = rows[["tx", "ty", "tz"]].to_numpy()
         chosen = decimate(int(first_pose[-1]), MAX_POSES)
         if not len(chosen):
             continue
         which = np.searchsorted(first_pose[1:], chosen, side="right")      # session of each pose
         strips, times, pred, target = [], [], [], []
         for si in np.unique(which):
-            g = geos[si]
             i = chosen[which == si] - first_pose[si]
-            strips.append(skeleton(g["model"], g["q"][i]))
+            strips.append(skeleton(models[si], qs[si][i]))
             times.append(first_sample[si] + i * k[si])
-            pred.append(g["predicted"][i].reshape(-1, 3))
-            target.append(g["target"][i].reshape(-1, 3))
+            idx = (first_sample[si] + i[:, None] * k[si] + np.arange(k[si])[None]).ravel()
+            pred.append(pred_all[idx])
+            target.append(target_all[idx])
         base = f"/robot/validation/{e}"
         counts[f"{base}/skeleton/{label}"] = log_strips_over_time(
             rec, f"{base}/skeleton/{label}", SAMPLE, np.concatenate(times), np.concatenate(strips), color,
@@ -536,10 +548,6 @@ def write_recording(ctx, payload: dict, path: str | Path | None = None, nominal_
     path = Path(path) if path is not None else cat.rerun_file(ds)
     notes: list[str] = []
     counts: dict[str, int] = {}
-    rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid5(uuid.NAMESPACE_URL, f"{APP_ID}/{ds}"),
-                             send_properties=False)
-    rec.set_log_time_enabled(False)
-    rec.set_log_tick_enabled(False)
 
     def errors_of(name):
         import pyarrow.parquet as pq
@@ -547,11 +555,16 @@ def write_recording(ctx, payload: dict, path: str | Path | None = None, nominal_
         f = cat.results_file(f"{name}_errors")
         if not f.exists():
             return None
-        return pq.read_table(f, columns=["validation", "model", "error"],
-                             read_dictionary=["validation", "model"]).to_pandas()
+        cols = ["validation", "model", "session", "error", "px", "py", "pz", "tx", "ty", "tz"]
+        return pq.read_table(f, columns=cols, read_dictionary=["validation", "model", "session"]).to_pandas()
 
-    with atomic_path(path) as tmp:
-        rec.save(tmp, default_blueprint=blueprint())
+    def scored_of(name):
+        f = cat.results_file(f"{name}_scored_models")
+        return read_parquet(f)[0] if f.exists() else None
+
+    from pipeline.report.rerun_writer import recording
+
+    with recording(path, APP_ID, f"{APP_ID}/{ds}", blueprint=blueprint()) as rec:
         rec.log("/robot", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         sessions = dataset_sessions(ctx, ds)
@@ -561,8 +574,14 @@ def write_recording(ctx, payload: dict, path: str | Path | None = None, nominal_
         if ctx.scope.datasets[ds].method == "geometric":
             counts.update(geo_streams(rec, ctx, ds, payload, notes))
         nominal_errors, errors = errors_of("nominal"), errors_of(ds)
+        scored = {"nominal": scored_of("nominal"), "calibrated": scored_of(ds)}
+        unavailable = payload.get("unavailable") or {}
         for entry in ctx.scope.validation:
-            counts.update(validation_streams(rec, ctx, entry, payload, nominal_errors, errors, notes, nominal_entry))
+            if entry in unavailable:
+                notes.append(f"validation set `{entry}` unavailable: {unavailable[entry].splitlines()[0]}")
+                continue
+            counts.update(validation_streams(rec, ctx, entry, payload, nominal_errors, errors, notes, nominal_entry,
+                                             scored))
         report = cat.report_dir(ds) / "report.md"
         if report.exists():
             rec.log("/report", rr.TextDocument(report.read_text(encoding="utf-8"), media_type=rr.MediaType.MARKDOWN),
@@ -572,8 +591,6 @@ def write_recording(ctx, payload: dict, path: str | Path | None = None, nominal_
             notes.append(f"no {report}")
         rec.log("/about", rr.TextDocument(about_text(ds, payload, notes), media_type=rr.MediaType.MARKDOWN),
                 static=True)
-        rec.flush()
-        rec.disconnect()
     return {"path": str(path), "bytes": path.stat().st_size, "seconds": time.perf_counter() - t0,
             "entities": counts, "notes": notes}
 

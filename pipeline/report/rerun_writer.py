@@ -31,7 +31,10 @@ def recording(path: str | Path, application_id: str, name: str, blueprint=None):
     """
     import rerun as rr
 
-    rec = rr.RecordingStream(application_id, recording_id=recording_id(name), send_properties=False)
+    # no time-based batching: chunks are cut only by the final flush, so two writes of the same
+    # data give the same chunks (the SDK's row ids are then the only difference)
+    rec = rr.RecordingStream(application_id, recording_id=recording_id(name), send_properties=False,
+                             batcher_config=rr.ChunkBatcherConfig.NEVER())
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     with atomic_path(path) as tmp:

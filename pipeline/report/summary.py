@@ -603,35 +603,15 @@ def dataset_figures(ctx, ds: str, models: list[dict], nominal_entry: dict | None
         if entry is None:
             extra["notes"].append("no mocap validation set: no tool-path figure (thesis Fig. 4.10)")
         else:
-            try:
-                paths = P.tool_paths(cat, ctx.scope.validation_sessions(entry), pooled,
-                                     nominal_entry or {"label": "nominal", "frame": "nominal"},
-                                     caches.setdefault("nominal_paths", {}))
-                extra["notes"] += _check_paths(paths, mine, nominal, entry, label)
+            paths = P.tool_paths(entry, mine, nominal, label)
+            if paths is None:
+                extra["notes"].append(f"tool-path figure not drawn: no validation errors of both models on `{entry}`")
+            else:
                 pts = f" (tool point 1 of {paths['points']})" if paths.get("points", 1) > 1 else ""
                 submit("tool_path", P.tool_path_plot, paths,
                        f"{ds}: tool position on validation set {entry}{pts}, in the frame of the measurements")
                 extra["tool_path"] = entry
-            except Exception as exc:  # noqa: BLE001
-                extra["notes"].append(f"tool-path figure not drawn: {type(exc).__name__}: {exc}")
     return extra
-
-
-def _check_paths(paths: dict, mine, nominal, entry: str, label: str) -> list[str]:
-    """The drawn positions must be the scored ones: with one tool point, ‖calibrated − measured‖
-    is the validation error column (as the Rerun recording checks its error arrows)."""
-    if paths.get("points", 1) != 1:
-        return []
-    notes = []
-    for name, df, lab in (("calibrated", mine, label), ("nominal", nominal, "nominal")):
-        if df is None:
-            continue
-        scored = _entry_errors(df, entry, lab).error.to_numpy()
-        drawn = np.linalg.norm(paths[name] - paths["measured"], axis=1)
-        if scored.shape != drawn.shape or not np.allclose(drawn, scored, rtol=1e-6, atol=1e-9, equal_nan=True):
-            notes.append(f"**the {name} tool positions on `{entry}` differ from the validation errors** "
-                         "(the figure re-derives them: see `pipeline.report.plots.tool_paths`)")
-    return notes
 
 
 # --------------------------------------------------------------------------- the DAG task
@@ -669,6 +649,7 @@ def write_reports(run, task, *records):
         t1 = time.perf_counter()
         drawn = renderer.results()
         parallel = renderer.parallel
+    files = []
     for ds, ms in models.items():
         extra = extras[ds]
         figs = {}
@@ -682,9 +663,15 @@ def write_reports(run, task, *records):
         extra.update(verdict=verdict(ds, ms, stats, own=_own_sets(ctx, ds)), method=_method(ctx, ds, _pooled(ms) or {}),
                      distances=distances)
         atomic_write_text(cat.report_dir(ds) / "report.md", dataset_report(cat, ds, ms, stats, figs, extra))
+        files += [cat.report_dir(ds) / "report.md"] + [cat.report_dir(ds) / f for f in figs.values()]
+    for r in failed:              # a failed dataset keeps no report of an earlier run
+        name = _failed_name(r)
+        if name in order and name not in models:
+            for f in ["report.md", *FIGURES.values()]:
+                cat.report_dir(name).joinpath(f).unlink(missing_ok=True)
     per_figure: dict[str, float] = {}
     for (_, key), (_, sec) in drawn.items():
         per_figure[key] = per_figure.get(key, 0.0) + sec
-    return {"datasets": list(models), "failed": [r["key"] for r in failed],
+    return {"datasets": list(models), "failed": [r["key"] for r in failed], "files": [str(f) for f in files],
             "seconds": {"data": round(t1 - t0, 3), "figures (wall)": round(time.perf_counter() - t1, 3),
                         "drawing in workers" if parallel else "drawing": {k: round(v, 3) for k, v in per_figure.items()}}}

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.errors import InputError
+from pipeline.identify.degeneracy import degeneracy_warnings
 from pipeline.identify.least_squares import Measurements, fit_nominal_mean, identify, prior_sigmas
 from pipeline.identify.pso import identify_pso
 from pipeline.identify.sampling import spread_samples
@@ -85,9 +86,12 @@ DEFAULT_MAX_SAMPLES = {"closed_chain": 1500, "closed_chain_nominal_mean": 1500, 
 _ESTIMATORS = {"closed_chain": "ls", "mocap": "ls", "closed_chain_nominal_mean": "nominal_mean", "pso": "pso"}
 
 
+def _fix(spec):
+    return spec.fix if isinstance(spec.fix, dict) else tuple(spec.fix)
+
+
 def _estimate(kind: str, start: RobotModel, meas: Measurements, spec, identify_base: bool):
-    kw = {"fix": spec.fix if isinstance(spec.fix, dict) else tuple(spec.fix), "identify_base": identify_base,
-          "rtol": spec.rtol}
+    kw = {"fix": _fix(spec), "identify_base": identify_base, "rtol": spec.rtol}
     if kind == "pso":
         return identify_pso(start, meas, **kw)
     if kind == "nominal_mean":
@@ -132,7 +136,9 @@ def fit_least_squares(catalog, name: str, spec, root=None) -> list[Fitted]:
         idx = spread_samples(sub.q, budget, groups=sub.socket) if n_all > budget else np.arange(n_all)
         # mocap: the marker base frame is not exactly the DH base (b, the joint-1 axis), so the
         # six base parameters are candidates; the rank analysis drops the redundant ones
-        res = _estimate(_ESTIMATORS[method], start, sub.subset(idx), spec, identify_base=not closed)
+        used = sub.subset(idx)
+        res = _estimate(_ESTIMATORS[method], start, used, spec, identify_base=not closed)
+        res.warnings += degeneracy_warnings(res, used, fix=_fix(spec), identify_base=not closed, rtol=spec.rtol)
         ident = res.identifiability
         prior = spec.prior.model_dump() if spec.prior else None
         record = ModelRecord(

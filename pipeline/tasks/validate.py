@@ -23,7 +23,10 @@ ERROR_UNITS = {"error": "m", "px": "m", "py": "m", "pz": "m", "tx": "m", "ty": "
 
 
 def outputs(catalog, name: str) -> list:
-    return [catalog.results_file(f"{name}_validation"), catalog.results_file(f"{name}_errors")]
+    """Per set and model: the statistics; per sample: errors with predicted and target points;
+    per set, model and session: the model that was scored (its registered base and tool)."""
+    return [catalog.results_file(f"{name}_validation"), catalog.results_file(f"{name}_errors"),
+            catalog.results_file(f"{name}_scored_models")]
 
 
 def _with_session_tool(model: RobotModel, session_tool: np.ndarray, tool_nominal) -> tuple[RobotModel, bool]:
@@ -43,6 +46,18 @@ def _align(mode: str, auto: bool) -> bool:
     return {"never": False, "always": True}.get(mode, auto)
 
 
+def validation_samples(catalog, session: str) -> np.ndarray:
+    """The joint configurations a validation scores on one session, in the order of the
+    validation errors: a sphere session's joint log, a static table's rows, or the averaged
+    static windows of a mocap session."""
+    kind = load_session(catalog, session).kind
+    if kind == "sphere":
+        return read_joints_table(catalog, session)[1]
+    if kind == "static":
+        return read_static_table(catalog, session)[0]
+    return D.mocap_static_windows(catalog, [session])[0]
+
+
 def validation_points(catalog, model: RobotModel, session: str, model_frame: str, tool_nominal=None,
                       align: str = "auto") -> dict:
     """What a validation compares on one session: ``q`` ``(N, n)``, ``predicted`` and
@@ -59,7 +74,7 @@ def validation_points(catalog, model: RobotModel, session: str, model_frame: str
     tool = session_model(spec).tool_points
     m, other_tool = _with_session_tool(model, tool, tool_nominal)
     if spec.kind == "sphere":
-        _, q = read_joints_table(catalog, session)
+        q = validation_samples(catalog, session)
         m = m.with_tool_points(m.tool_points[:1])
         pred = V.predicted_points(m, q)
         return {"q": q, "predicted": pred, "target": np.broadcast_to(pred.mean(axis=0), pred.shape), "model": m}
@@ -78,14 +93,6 @@ def validation_points(catalog, model: RobotModel, session: str, model_frame: str
     meas = np.asarray(pts, float).reshape(len(q), -1, 3)
     m = V.scored_model(m, q, meas, align=_align(align, auto), fit_tool=other_tool)
     return {"q": q, "predicted": V.predicted_points(m, q), "target": meas, "model": m}
-
-
-def evaluate_on_session(catalog, model: RobotModel, session: str, model_frame: str,
-                        tool_nominal=None, align: str = "auto") -> np.ndarray:
-    """Per-sample position errors (m) of ``model`` on one recorded session
-    (‖predicted − target‖ of :func:`validation_points`)."""
-    g = validation_points(catalog, model, session, model_frame, tool_nominal, align)
-    return np.linalg.norm(g["predicted"] - g["target"], axis=-1).ravel()
 
 
 def evaluate_on_session(catalog, model: RobotModel, session: str, record: ModelRecord) -> np.ndarray:
@@ -107,7 +114,8 @@ def _entry_distances(catalog, scope: Scope, entry: str):
     return list(names), D.known_distances(catalog, entry, view.distances, names)
 
 
-def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str], known, samples, dist_rows):
+def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str], known, samples, dist_rows,
+           scored):
     errs, balls, points = [], [], []
     for s in sessions:
         spec = load_session(catalog, s)
@@ -116,8 +124,13 @@ def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str]
         pred, target = g["predicted"].reshape(-1, 3), np.asarray(g["target"]).reshape(-1, 3)
         e = np.linalg.norm(pred - target, axis=-1)
         errs.append(e)
+        sm = g["model"]
+        scored.append({"dataset": name, "model": rec.label, "validation": entry, "session": s,
+                       "T_world_base": sm.T_world_base.ravel().tolist(), "tool_points": sm.tool_points.ravel().tolist()})
+        k = g["predicted"].shape[1]                   # tool points per configuration
         samples.append(pd.DataFrame({"dataset": name, "model": rec.label, "validation": entry, "session": s,
-                                     "sample": np.arange(len(e)), "error": e,
+                                     "sample": np.arange(len(e)), "point": np.tile(np.arange(k), len(e) // k),
+                                     "error": e,
                                      "px": pred[:, 0], "py": pred[:, 1], "pz": pred[:, 2],
                                      "tx": target[:, 0], "ty": target[:, 1], "tz": target[:, 2]}))
         if known:
@@ -150,7 +163,7 @@ def validate(ctx, task, *upstream):
     failed_sessions = {u["key"].split("/")[1]: u.get("error", "") for u in upstream
                        if u["key"].startswith("session/") and u["status"] in ("failed", "skipped")}
     unavailable = {}
-    rows, samples, dist_rows = [], [], []
+    rows, samples, dist_rows, scored = [], [], [], []
     for entry in scope.validation:
         sessions = scope.validation_sessions(entry)
         broken = [s for s in sessions if s in failed_sessions]
@@ -159,16 +172,22 @@ def validate(ctx, task, *upstream):
             continue
         known = _entry_distances(cat, scope, entry)
         for rec in models:
-            rows.append(_score(cat, name, rec, entry, sessions, known, samples, dist_rows))
+            rows.append(_score(cat, name, rec, entry, sessions, known, samples, dist_rows, scored))
     dist_file = cat.results_file(f"{name}_distances")
     if dist_rows:
         write_parquet(pd.DataFrame(dist_rows), dist_file, units={"known": "m", "predicted": "m", "error": "m"},
                       dataset=name)
     else:
         dist_file.unlink(missing_ok=True)
-    columns = ["dataset", "model", "validation", "session", "sample", "error", "px", "py", "pz", "tx", "ty", "tz"]
+    columns = ["dataset", "model", "validation", "session", "sample", "point", "error",
+               "px", "py", "pz", "tx", "ty", "tz"]
     write_parquet(pd.concat(samples, ignore_index=True) if samples else pd.DataFrame(columns=columns),
                   cat.results_file(f"{name}_errors"), units=ERROR_UNITS, dataset=name)
+    write_parquet(pd.DataFrame(scored, columns=["dataset", "model", "validation", "session", "T_world_base",
+                                                "tool_points"]),
+                  cat.results_file(f"{name}_scored_models"), units={"T_world_base": "m | 1 (row-major 4×4)",
+                                                                    "tool_points": "m (k×3, row-major)"},
+                  dataset=name)
     stats_cols = ["dataset", "model", "validation", "n", "mean", "std", "max", "rms"]
     write_parquet(pd.DataFrame(rows) if rows else pd.DataFrame(columns=stats_cols),
                   cat.results_file(f"{name}_validation"),
