@@ -310,3 +310,197 @@ def test_prior_posterior_sigma_with_correlated_residuals():
     res = identify(NOMINAL, Measurements(q, points=pts), point_sigma=3e-4, prior=prior)
     assert res.std_inflation > 10
     assert all(res.std[nm] < prior[nm] for nm in res.free if nm in prior)
+
+
+# ------------------------------------------------------------------ automatic gauge (issue 15)
+def _columns(strong, weak, rows=400, seed=0):
+    """A Jacobian with ``strong`` orthonormal columns and one column per ``(p, dirs)`` of
+    ``weak``: unit norm, ``√(1 − p²)`` along the normalised sum of the strong columns ``dirs``
+    plus ``p`` along a new orthogonal direction — a near-null direction of relative size ~p."""
+    rng = np.random.default_rng(seed)
+    Q, _ = np.linalg.qr(rng.normal(size=(rows, strong + len(weak))))
+    cols = [Q[:, j] for j in range(strong)]
+    for k, (p, dirs) in enumerate(weak):
+        u = Q[:, list(dirs)].sum(axis=1)
+        cols.append(np.sqrt(1 - p ** 2) * u / np.linalg.norm(u) + p * Q[:, strong + k])
+    return np.column_stack(cols)
+
+
+def test_gap_rule_fixes_near_null_directions_only():
+    names = ["p0", "p1", "p2", "p3", "p4"]
+    # three clearly identified, two near-null directions (~3e-4, a gap of ×1000 and more)
+    J = _columns(3, [(3e-4, (0, 1)), (2e-4, (1, 2))])
+    res = analyse(J, names)
+    assert res.rank == 3 and len(res.fixed) == 2
+    assert all(why.startswith("near-null direction") for why in res.fixed.values())
+    assert res.condition_number < 10
+    # the gap rule off: rtol alone keeps them (their pivots are above 1e-4)
+    off = analyse(J, names, gap=None)
+    assert off.rank == 5 and off.condition_number > 1e3
+    # small but no gap (×2.5 between them; the ×500 step to them ends above the 1e-3 ceiling)
+    assert analyse(_columns(2, [(2e-3, (0,)), (8e-4, (1,))]), names[:4]).rank == 4
+    # a ×200 gap whose lower pivot is above the ceiling: kept
+    assert analyse(_columns(2, [(5e-3, (0, 1))]), names[:3]).rank == 3
+    # exactly dependent columns are still reported as linearly dependent, not as near-null
+    Jd = np.column_stack([J[:, :3], J[:, 0] + J[:, 1]])
+    r = analyse(Jd, names[:4])
+    assert r.rank == 3 and next(iter(r.fixed.values())).startswith("not identifiable")
+
+
+def test_closed_chain_ball_on_the_last_axis_has_an_automatic_gauge():
+    """MUKCa-like: a ball 0.1 mm off the joint-7 axis (as the MUKCa URDF's ball), one socket
+    pair with a known distance, noisy real-like data (~0.1 mm). Without any fix list the gauge
+    is chosen with reasons (theta1/d1; two near-null directions about axes 6/7), the fit is
+    trusted and predicts as the hand-written gauge of docs/real_data.md does."""
+    nominal = load_model("panda").with_tool_points([[1e-4, 0.0, 0.2]])
+    true = perturbed(nominal, seed=11)
+    sockets = np.array([[0.5, 0.0, 0.25], [0.5, 0.05, 0.25]])
+    rng = np.random.default_rng(5)
+    qs = [socket_configurations(true, c, 40, seed=20 + i) for i, c in enumerate(sockets)]
+    q = np.vstack(qs) + rng.normal(0, 2e-4, (80, 7))          # encoder / socket play, ~0.1 mm
+    meas = Measurements(q, socket=np.repeat([0, 1], 40), distances=((0, 1, 0.05),))
+    plain = identify(nominal, meas)
+    hand = identify(nominal, meas, fix=["theta1", "alpha6", "theta6", "a7", "alpha7", "d7", "theta7"])
+    assert plain.trusted, plain.warnings
+    assert plain.identifiability.condition_number < 1e3
+    fixed = plain.identifiability.fixed
+    assert {"theta1", "d1"} <= set(fixed) and "joint-1 axis" in fixed["theta1"]
+    assert sum(why.startswith("near-null direction") for why in fixed.values()) == 2, fixed
+    held = true.random_configurations(300, rng=3)
+    pa, ph = tool_points(plain.model, held), tool_points(hand.model, held)
+    T, _ = fit_rigid_transform(pa, ph)
+    assert np.abs(transform_points(T, pa) - ph).max() < 0.2e-3  # the same predictions (rigid aside)
+
+
+def test_mocap_in_an_unknown_world_frame_finds_its_start():
+    """Static postures in an upside-down world frame half a metre away, four unknown tool
+    points (TIAGo-like): the start is registered from the data, and the plain fit reaches the
+    truth; without the registration a local fit from the given frames does not."""
+    true = perturbed(load_model("panda"), seed=3).with_tool_points(
+        [[0.05, 0.0, 0.1], [-0.05, 0.0, 0.1], [0.0, 0.06, 0.12], [0.0, -0.06, 0.08]])
+    T = make_transform(Rotation.from_euler("xyz", [3.1, 0.0, 0.0]).as_matrix(), [0.5, 0.0, 0.0])
+    true = true.replace(T_world_base=T)
+    q = true.random_configurations(60, rng=8)
+    pts = tool_points(true, q).reshape(60, 4, 3)
+    start = load_model("panda").with_tool_points(np.zeros((4, 3)))
+    res = identify(start, Measurements(q, points=pts), identify_base=True)
+    assert res.start_from.startswith("data: registration")
+    assert res.rms < 1e-6 and res.trusted, res.warnings
+    assert np.abs(tool_points(res.model, q) - tool_points(true, q)).max() < 1e-6
+    never = identify(start, Measurements(q, points=pts), identify_base=True, register="never")
+    assert never.start_from == "given" and never.rms > 1e-3
+    # data in the base frame (start frames right): the given start is kept
+    base = true.replace(T_world_base=np.eye(4))
+    own = identify(load_model("panda").with_tool_points(true.tool_points), Measurements(q, points=tool_points(base, q).reshape(60, 4, 3)),
+                   identify_base=True)
+    assert own.start_from == "given" and own.rms < 1e-6
+
+
+def test_register_start_is_the_registration_least_squares_optimum():
+    """register_start (closed form + alternation, several starts) against the registration-only
+    least squares (DH fixed) started at the true frames: the same RMS and predictions."""
+    from pipeline.identify.registration import register_start
+    nominal = load_model("panda")
+    true = perturbed(nominal, seed=4).with_tool_points([[0.03, 0.02, 0.1], [-0.04, 0.0, 0.12]])
+    true = true.replace(T_world_base=make_transform(Rotation.from_euler("z", -2.5).as_matrix(), [1.0, 0.2, -0.1]))
+    q = true.random_configurations(50, rng=2)
+    pts = tool_points(true, q).reshape(50, 2, 3) + np.random.default_rng(1).normal(0, 1e-3, (50, 2, 3))
+    pts[3, 1] = np.nan                                              # a missing point
+    reg = register_start(nominal, q, pts)
+    dh = [nm for nm in nominal.parameter_names() if not nm.startswith(("tool", "base"))]
+    ref = identify(nominal.replace(T_world_base=true.T_world_base).with_tool_points(true.tool_points),
+                   Measurements(q, points=pts), fix=dh, identify_base=True, register="never")
+    assert reg.rms == pytest.approx(ref.rms, rel=1e-4)
+    assert np.nanmax(np.abs(tool_points(reg.model, q) - tool_points(ref.model, q))) < 1e-5
+    with pytest.raises(ValueError, match="register"):
+        identify(nominal, Measurements(q, points=pts), identify_base=True, register="maybe")
+
+
+# ------------------------------------------------------------------ joint compliance (issue 15)
+def _compliant_case(seed=12, n=400, sigma=1e-4):
+    from pipeline.kinematics.gravity import Inertials, deflected, gravity_torques
+    rng = np.random.default_rng(seed)
+    inert = Inertials(rng.uniform(1.0, 4.0, 7), rng.uniform(-0.05, 0.05, (7, 3)))
+    true = perturbed(NOMINAL, seed=seed)
+    c = np.array([0.0, 3e-5, 5e-5, 4e-5, 1e-4, 1e-4, 2e-4])        # rad/N·m (joint 1: no load, vertical axis)
+    q = NOMINAL.random_configurations(n, rng=seed + 1)
+    q_eff = deflected(q, c, gravity_torques(true, q, inert))
+    noise = rng.normal(0, sigma, (n, 1, 3))
+    return inert, true, c, q, tool_points(true, q_eff)[:, None] + noise, tool_points(true, q)[:, None] + noise
+
+
+def test_compliance_is_identified_against_truth():
+    """A compliant true robot (deflections up to ~1 mrad under gravity): the compliances come
+    back within 3σ (2σ for most), and the workspace error, predicted with q + c·τ, is back at the
+    level a rigid truth gives with the same noise; a rigid fit of the same data is far worse."""
+    from pipeline.kinematics.gravity import deflected, gravity_torques
+    inert, true, c, q, pts, pts_rigid = _compliant_case()
+    res = identify(NOMINAL, Measurements(q, points=pts), identify_base=True, compliance=inert, point_sigma=1e-4)
+    fixed = res.identifiability.fixed
+    assert "no effect" in fixed["c1"]                  # vertical joint-1 axis: τ1 ≡ 0
+    assert "no effect" in fixed["c7"]                  # the tool point sits on the joint-7 axis
+    est = [j for j in range(7) if f"c{j + 1}" in res.free]
+    assert est == [1, 2, 3, 4, 5]
+    z = np.abs(res.compliance[est] - c[est]) / res.compliance_std[est]
+    assert np.all(z < 3) and np.mean(z < 2) >= 0.65, z
+    held = NOMINAL.random_configurations(2000, rng=77)
+    truth = tool_points(true, deflected(held, c, gravity_torques(true, held, inert)))
+
+    def err(model, comp):
+        qq = held if comp is None else deflected(held, comp, gravity_torques(model, held, inert))
+        return np.linalg.norm(tool_points(model, qq) - truth, axis=1).mean()
+
+    rigid_truth = identify(NOMINAL, Measurements(q, points=pts_rigid), identify_base=True)
+    e_rigid = np.linalg.norm(tool_points(rigid_truth.model, held) - tool_points(true, held), axis=1).mean()
+    e_comp = err(res.model, res.compliance)
+    e_without = err(identify(NOMINAL, Measurements(q, points=pts), identify_base=True).model, None)
+    assert e_comp < 1.5 * e_rigid and e_without > 2 * e_comp, (e_rigid, e_comp, e_without)
+
+
+def test_compliance_is_non_negative_and_rigid_data_give_none():
+    inert, true, c, q, pts, pts_rigid = _compliant_case(seed=13, n=250)
+    res = identify(NOMINAL, Measurements(q, points=pts_rigid), identify_base=True, compliance=inert)
+    assert np.all(res.compliance >= 0)
+    kept = [j for j in range(7) if f"c{j + 1}" in res.free]
+    # rigid truth: every estimated compliance is within 3σ of 0
+    assert np.all(res.compliance[kept] < 3 * res.compliance_std[kept])
+    # fixing one by name holds it at 0
+    res2 = identify(NOMINAL, Measurements(q, points=pts), identify_base=True, compliance=inert, fix=["c5"])
+    assert res2.compliance[4] == 0 and "c5" in res2.identifiability.fixed
+
+
+# ------------------------------------------------------------------ model selection by grouped CV (issue 15)
+def test_grouped_folds_never_split_a_group():
+    from pipeline.identify.selection import grouped_folds
+    groups = np.repeat(np.arange(23), np.arange(23) % 4 + 1)           # uneven group sizes
+    folds = grouped_folds(groups, 5, seed=3)
+    tests = np.concatenate([t for _, t in folds])
+    assert np.array_equal(np.sort(tests), np.arange(len(groups)))       # every sample tested once
+    for train, test in folds:
+        assert not set(groups[train]) & set(groups[test])
+        assert len(np.intersect1d(train, test)) == 0 and len(train) + len(test) == len(groups)
+    assert max(len(set(groups[t])) for _, t in folds) - min(len(set(groups[t])) for _, t in folds) <= 1
+    with pytest.raises(ValueError, match="k"):
+        grouped_folds(groups, 24)
+
+
+def test_cross_validation_picks_the_model_the_truth_needs():
+    """Simulated mocap (0.1 mm noise) of a true robot with DH errors and joint compliance.
+    Candidates: joint offsets only, full geometry, full + compliance. CV on the training data
+    ranks them in that order of error, picks full + compliance, and its refit predicts fresh
+    configurations of the compliant truth well."""
+    from pipeline.identify.selection import cross_validate
+    from pipeline.kinematics.gravity import deflected, gravity_torques
+    inert, true, c, q, pts, pts_rigid = _compliant_case(seed=21, n=150)
+    names = NOMINAL.parameter_names()
+    offsets = [nm for nm in names if nm.startswith(("a", "d"))]
+    cands = {"offsets": {"fix": offsets}, "full": {}, "full + compliance": {"compliance": inert}}
+    sel = cross_validate(NOMINAL, Measurements(q, points=pts), cands, groups=np.arange(len(q)), k=5,
+                         common={"identify_base": True})
+    cv = {r["candidate"]: r["cv_rms"] for r in sel.table}
+    assert sel.best == "full + compliance" and cv["full + compliance"] < cv["full"] < cv["offsets"], cv
+    assert sel.model.compliance is not None and any("CV RMS" in ln for ln in sel.summary_lines())
+    held = NOMINAL.random_configurations(1000, rng=5)
+    truth = tool_points(true, deflected(held, c, gravity_torques(true, held, inert)))
+    pred = tool_points(sel.model.model, deflected(held, sel.model.compliance, gravity_torques(sel.model.model, held, inert)))
+    assert np.linalg.norm(pred - truth, axis=1).mean() < 0.3e-3

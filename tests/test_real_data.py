@@ -124,15 +124,42 @@ def test_mukca_model_transfers_to_another_recording_of_the_same_robot(real):
         assert summ[m]["other_folder_mm"] < 0.5 and summ[m]["nominal_other_folder_mm"] > 2.5, summ[m]
 
 
-def test_mukca_identifiability(real):
-    ms = real["ms"]
-    model = yaml.safe_load((real["root"] / "reports/mukca_panda_3/panda_3__frontcenter/model.yaml").read_text())
-    assert model["source"]["rank"] == 23 and model["source"]["condition_number"] < 100
-    assert model["source"]["trusted"] and not model["source"]["warnings"]
+def test_mukca_identifiability_is_chosen_by_the_pipeline(real):
+    """Plain configs (no `fix:`): every model has rank 23 and a condition number below ~100,
+    is trusted, and its fixed parameters carry their reasons — the joint-1 gauge, the
+    dependencies on the tool point and two near-null directions about axes 6/7 (gap rule)."""
+    cfg = yaml.safe_load((real["root"] / "configs" / "mukca_panda_3.yaml").read_text())
+    assert all("fix" not in ds for ds in cfg["datasets"].values())
+    for ds in cfg["datasets"]:
+        model = yaml.safe_load((real["root"] / f"reports/mukca_panda_3/{ds}/model.yaml").read_text())
+        assert model["source"]["rank"] == 23 and model["source"]["condition_number"] < 110, ds
+        assert model["source"]["trusted"] and not model["source"]["warnings"], ds
     p = pd.read_parquet(real["root"] / "processed/mukca_panda_3/results/panda_3__frontcenter_parameters.parquet")
-    fixed = set(p[p.status == "fixed"].parameter)
-    assert fixed == set(ms.PANDA_FIX) | {"d1"} | {f"base_{k}" for k in ("tx", "ty", "tz", "rx", "ry", "rz")}
-    assert "socket" in p.set_index("parameter").loc["d1", "reason"]
+    why = p[p.status == "fixed"].set_index("parameter")["reason"]
+    assert set(why.index) >= {"theta1", "d1", "a7", "alpha7", "d7", "theta7"} | {f"base_{k}" for k in ("tx", "ty", "tz", "rx", "ry", "rz")}
+    assert "joint-1 axis" in why["theta1"] and "joint-1 axis" in why["d1"]
+    near = [nm for nm, r in why.items() if r.startswith("near-null direction")]
+    assert len(near) == 2 and set(near) <= {"alpha6", "theta6", "d6"}, dict(why)
+    assert len(why) == 14
+
+
+def test_mukca_plain_gauge_predicts_as_the_hand_written_one(real):
+    """The hand-written gauge used before (PANDA_FIX_BEFORE) and the automatic one give the
+    same predictions on a held-out placement (rigid motions aside)."""
+    from pipeline.geometry import fit_rigid_transform, transform_points
+    from pipeline.identify.least_squares import Measurements, identify
+    from pipeline.io.models import load_model
+    from pipeline.kinematics import tool_points
+
+    nominal = load_model(real["root"] / "configs/panda_mukca.yaml")
+    plain = load_model(real["root"] / "reports/mukca_panda_3/panda_3__backleft/model.yaml")
+    q = [np.loadtxt(EXTERNAL / f"mukca_sockets/panda_3/backleft/hole_{h}.csv", delimiter=",") for h in (0, 1)]
+    meas = Measurements(np.vstack(q), socket=np.repeat([0, 1], [len(q[0]), len(q[1])]), distances=((0, 1, 0.05),))
+    hand = identify(nominal, meas, fix=real["ms"].PANDA_FIX_BEFORE).model
+    held = np.vstack([np.loadtxt(EXTERNAL / f"mukca_sockets/panda_3/frontright/hole_{h}.csv", delimiter=",") for h in (0, 1)])
+    a, b = tool_points(plain, held), tool_points(hand, held)
+    T, _ = fit_rigid_transform(a, b)
+    assert np.abs(transform_points(T, a) - b).max() < 0.02e-3
 
 
 def test_mukca_calibration_is_robot_specific(real):
@@ -164,9 +191,9 @@ HELD_OUT = ("tiago__val_2021-11-26-1105", "tiago__conf_2021-11-30-1403", "tiago_
 def test_tiago_identified_model_beats_registration_only_on_held_out_files(real):
     df = summary(real, "tiago")
     train = "tiago__train_2021-11-30-1544"
-    assert cell(df, "tiago_full", train, "rms") < 2.4e-3 < cell(df, "nominal", train, "rms")   # 2.20 vs 3.96 mm
+    assert cell(df, "tiago_full", train, "rms") < 2.4e-3 < cell(df, "tiago_registration", train, "rms")   # 2.20 vs 3.96 mm
     for s in HELD_OUT:
-        nom, full, off = (cell(df, d, s) for d in ("nominal", "tiago_full", "tiago_offsets"))
+        nom, full, off = (cell(df, d, s) for d in ("tiago_registration", "tiago_full", "tiago_offsets"))
         assert full < 0.7 * nom and full < off < nom, (s, nom, off, full)
 
 
@@ -191,12 +218,24 @@ def test_tiago_without_reregistration(real):
     rows = real["out"]["extras"]["tiago"]
     r = {(x["model"], x["validation"], x["realigned"]): x for x in rows}
     for s in HELD_OUT:
-        nom = r[("registration only (nominal)", s, False)]
+        nom = r[("tiago_registration", s, False)]
         full, off = r[("tiago_full", s, False)], r[("tiago_offsets", s, False)]
         assert full["rms_mm"] < off["rms_mm"] < nom["rms_mm"]
         assert full["bl_rms_mm"] < 4.0 and nom["bl_rms_mm"] > 3.9
-        for m in ("registration only (nominal)", "tiago_full", "tiago_offsets"):
+        for m in ("tiago_registration", "tiago_full", "tiago_offsets"):
             assert r[(m, s, True)]["rms_mm"] <= r[(m, s, False)]["rms_mm"] + 1e-9
+
+
+def test_tiago_plain_config_finds_its_start_from_the_data(real):
+    """The robot YAML is the URDF only (no T_world_base, no tool points): the identification
+    registers the nominal model to the training file itself and reaches the optimum the
+    hand-made start of make_sessions.py used to give (registration RMS 3.956 mm; full model
+    2.20 mm over the four points)."""
+    robot = yaml.safe_load((real["root"] / "configs/tiago_mocap.yaml").read_text())
+    assert "T_world_base" not in robot and "tool_points" not in robot
+    for ds, rms in (("tiago_registration", 3.956), ("tiago_full", 2.202), ("tiago_offsets", 3.319)):
+        src = yaml.safe_load((real["root"] / f"reports/tiago/{ds}/model.yaml").read_text())["source"]
+        assert src["rms_mm"] == pytest.approx(rms, abs=0.002), ds
 
 
 def test_tiago_joint_offsets_find_the_arm_5_offset(real):

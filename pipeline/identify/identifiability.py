@@ -5,6 +5,9 @@ Method: columns are scaled to unit norm (so metres and radians compare); nuisanc
 (socket centres) are always kept and projected out first; a pivoted QR of the rest orders the
 parameters by how much independent information they add; those whose pivot falls below
 ``rtol`` × the largest are not identifiable from the data and are fixed at their start value.
+Near-null directions (real data): pivots above ``rtol`` but below ``GAP_CEILING`` and separated
+from every larger pivot by a relative gap of at least ``GAP`` are fixed too — the data do not
+pin them (a fit slides along them by tens of mm without changing a prediction).
 For each fixed parameter the combination of kept parameters that mimics it is reported.
 """
 from __future__ import annotations
@@ -19,6 +22,13 @@ from scipy.linalg import qr, solve_triangular
 # the nearly-dependent directions along which a fit would slide (seen on real socket data at
 # 5e-5: tens of mm of compensating length changes with identical predictions).
 RTOL = 1e-4
+# The gap rule (METHOD.md §5, identifiable subset): below GAP_CEILING × the largest pivot, a
+# parameter separated from the next larger pivot by a factor ≥ GAP is a near-null direction.
+# Real MUKCa socket data (ball on the flange, 27 placements of 6 units): the genuine parameters'
+# pivots are ≥ 0.03, the two directions of the ball about axes 6/7 sit at 0.8–5·10⁻⁴, a gap
+# of ×85–500; simulated, well-excited data have no pivot below 10⁻³ to cut.
+GAP = 30.0
+GAP_CEILING = 1e-3
 
 
 @dataclass(frozen=True)
@@ -82,9 +92,21 @@ def _ranked(R: np.ndarray) -> tuple[list[int], np.ndarray]:
     return list(piv[: len(d)]) + list(piv[len(d):]), np.concatenate([d, np.zeros(len(piv) - len(d))])
 
 
+def _gap_cut(pivots: np.ndarray, rtol: float, gap: float, ceiling: float) -> float:
+    """The effective relative threshold of the gap rule: the largest pivot below ``ceiling``
+    that sits a factor ``gap`` or more below the next larger one (every pivot up to it is then
+    not identified); ``rtol`` when there is no such gap."""
+    d = np.sort(pivots[pivots > rtol])[::-1]
+    for hi, lo in zip(d[:-1], d[1:]):
+        if lo < ceiling and hi >= gap * lo:
+            return float(lo)
+    return rtol
+
+
 def analyse(J: np.ndarray, names: list[str], nuisance: np.ndarray | None = None,
             rtol: float = RTOL, forced_fixed: dict[str, str] | None = None,
-            preferred: list[str] | tuple[str, ...] = ()) -> Identifiability:
+            preferred: list[str] | tuple[str, ...] = (), gap: float | None = GAP,
+            gap_ceiling: float = GAP_CEILING) -> Identifiability:
     """Rank-revealing analysis of ``J`` (rows × candidate parameters).
 
     Columns are unit-norm, so a pivot is the fraction of a parameter's effect that no parameter
@@ -93,6 +115,10 @@ def analyse(J: np.ndarray, names: list[str], nuisance: np.ndarray | None = None,
     and the last link's DH parameters; the base pose and joint 1's θ, d), the preferred one is
     estimated and the other fixed at its nominal value — the effect is attributed to the tool /
     the base, which change between setups, not to the robot.
+
+    ``gap``: the near-null rule — a pivot below ``gap_ceiling`` that lies a factor ``gap`` or
+    more below the next larger pivot marks, with every smaller one, directions the data do not
+    pin (fixed, with the gap as the reason); ``None`` disables it.
 
     ``nuisance``: extra columns (rows × m) that are always estimated (socket centres); their
     span is removed before ranking the candidates. ``forced_fixed``: parameters fixed by the
@@ -123,23 +149,38 @@ def analyse(J: np.ndarray, names: list[str], nuisance: np.ndarray | None = None,
         pref = set(preferred or ())
         first = [k for k, j in enumerate(live) if names[cand[j]] in pref]
         rest = [k for k, j in enumerate(live) if names[cand[j]] not in pref]
-        # block 1: the preferred parameters ranked among themselves
-        order_p, diag_p = _ranked(_r(A[:, first])) if first else ([], np.zeros(0))
-        keep_p = [first[i] for i, d in zip(order_p, diag_p) if d > rtol]
-        # block 2: the others, after removing what the kept preferred ones explain — the R22
-        # block of R([kept preferred | others]) is the R factor of that projection
-        R = _r(np.hstack([A[:, keep_p], A[:, rest]]))
-        order_r, diag_r = _ranked(R[len(keep_p):, len(keep_p):]) if rest else ([], np.zeros(0))
-        ranking = [(first[i], d) for i, d in zip(order_p, diag_p)] + [(rest[i], d) for i, d in zip(order_r, diag_r)]
+
+        def rank(tol):
+            # block 1: the preferred parameters ranked among themselves
+            order_p, diag_p = _ranked(_r(A[:, first])) if first else ([], np.zeros(0))
+            keep_p = [first[i] for i, d in zip(order_p, diag_p) if d > tol]
+            # block 2: the others, after removing what the kept preferred ones explain — the R22
+            # block of R([kept preferred | others]) is the R factor of that projection
+            R = _r(np.hstack([A[:, keep_p], A[:, rest]]))
+            order_r, diag_r = _ranked(R[len(keep_p):, len(keep_p):]) if rest else ([], np.zeros(0))
+            return [(first[i], d) for i, d in zip(order_p, diag_p)] + [(rest[i], d) for i, d in zip(order_r, diag_r)]
+
+        ranking = rank(rtol)
+        cut = _gap_cut(np.array([d for _, d in ranking]), rtol, gap, gap_ceiling) if gap else rtol
+        if cut > rtol:
+            ranking = rank(cut)
+        smallest_kept = min((d for _, d in ranking if d > cut), default=np.nan)
         for k, d in ranking:
             pivots[names[cand[live[k]]]] = float(d)
-        kept_idx = sorted(live[k] for k, d in ranking if d > rtol)
+        kept_idx = sorted(live[k] for k, d in ranking if d > cut)
         kept_names = [names[cand[j]] for j in kept_idx]
         Ak = Js[:, kept_idx]
-        dropped = [live[k] for k, d in ranking if d <= rtol]
-        for j, combo in zip(dropped, _combinations(Ak, Js[:, dropped], kept_names)):
-            fixed[names[cand[j]]] = ("not identifiable from these data (linearly dependent on the others"
-                                     + combo + ")")
+        dropped = [(live[k], d) for k, d in ranking if d <= cut]
+        combos = _combinations(Ak, Js[:, [j for j, _ in dropped]], kept_names)
+        for (j, d), combo in zip(dropped, combos):
+            if d > rtol:
+                fixed[names[cand[j]]] = (f"near-null direction: relative pivot {d:.2g}, a ×{smallest_kept / d:.0f} "
+                                         f"gap below the smallest identified one ({smallest_kept:.2g}; rule: below "
+                                         f"{gap_ceiling:g} and ×{gap:g}); the data do not pin it"
+                                         + (f" ({combo.strip()})" if combo else ""))
+            else:
+                fixed[names[cand[j]]] = ("not identifiable from these data (linearly dependent on the others"
+                                         + combo + ")")
         sv = _svals(A)
     kept = [names[cand[j]] for j in kept_idx]
     # condition number of everything that is estimated (kept + nuisance), scaled

@@ -24,7 +24,7 @@ from scipy.optimize import least_squares
 
 from pipeline.identify import uncertainty as U
 from pipeline.identify.identifiability import RTOL, Identifiability, analyse
-from pipeline.identify.validation import socket_centres
+from pipeline.identify.sockets import socket_centres
 from pipeline.kinematics import identification_jacobian, tool_points
 from pipeline.kinematics.model import RobotModel
 
@@ -87,6 +87,10 @@ class Identification:
     prior: dict[str, float] = field(default_factory=dict)   # prior 1σ around the start (MAP), m | rad
     workspace_sigma: float = float("nan")       # RMS 1σ of the predicted tool points over the joint range, m
     workspace_correction: float = float("nan")  # RMS change of those predictions from the start model, m
+    start_from: str = "given"             # where ``start`` came from: "given", or the data (registration)
+    compliance: np.ndarray | None = None      # (n,) joint compliances c_i, rad/N·m (identify(compliance=))
+    compliance_std: np.ndarray | None = None  # (n,) their 1σ (NaN: not estimated)
+    inertials: object | None = None           # the gravity.Inertials the torques came from
 
     @property
     def trusted(self) -> bool:
@@ -115,13 +119,24 @@ def _scale_pin(model: RobotModel, candidates: list[str]) -> str | None:
 
 class _Problem:
     """Residuals and Jacobian of one identification, over the free subset of
-    (model parameters ‖ socket centres)."""
+    (model parameters ‖ joint compliances ‖ socket centres).
 
-    def __init__(self, start: RobotModel, meas: Measurements, point_sigma: float, distance_sigma: float):
+    ``compliance``: ``(joints, torques)`` — 0-based joint indices and their gravity torques
+    ``(N, len(joints))`` at the samples; their compliances ``c<i>`` (named by the 1-based
+    joint) join the parameters, and the joints read ``q + c·τ`` (METHOD.md §5,
+    :mod:`pipeline.kinematics.gravity`)."""
+
+    def __init__(self, start: RobotModel, meas: Measurements, point_sigma: float, distance_sigma: float,
+                 compliance: tuple[np.ndarray, np.ndarray] | None = None):
         self.start, self.meas = start, meas
-        self.names = start.parameter_names()
+        self.Pm = len(start.parameter_names())
+        joints, tau = compliance if compliance is not None else (np.zeros(0, int), np.zeros((len(meas.q), 0)))
+        self.cj, self.tau = np.asarray(joints, int), np.asarray(tau, float)
+        # ∂p/∂q_i is joint i's θ column (revolute) or its d column (prismatic)
+        self.c_cols = np.array([4 * j + (2 if start.joint_types[j] == "prismatic" else 3) for j in self.cj], int)
+        self.names = start.parameter_names() + [f"c{j + 1}" for j in self.cj]
         self.P = len(self.names)
-        self.x_model0 = start.parameter_vector()
+        self.x_model0 = np.concatenate([start.parameter_vector(), np.zeros(len(self.cj))])
         self.ws, self.wd = 1.0 / point_sigma, 1.0 / distance_sigma
         if meas.kind == "mocap":
             self.mask = np.isfinite(meas.points).all(axis=-1)           # (N, k)
@@ -148,9 +163,18 @@ class _Problem:
     def n_prior(self) -> int:
         return len(self.prior_idx)
 
-    # full vector: model params (P) then sockets (3S)
+    # full vector: model params (Pm) and compliances (together P), then sockets (3S)
     def split(self, full):
         return full[: self.P], full[self.P:].reshape(self.S, 3)
+
+    def model_q(self, xm):
+        """The model and the (deflected) joint positions of the parameter part ``xm``."""
+        model = self.start.with_parameter_vector(xm[: self.Pm])
+        if not len(self.cj):
+            return model, self.meas.q
+        q = np.array(self.meas.q, float)
+        q[:, self.cj] += self.tau * xm[self.Pm:]
+        return model, q
 
     def evaluate(self, full):
         """Weighted residual vector and full Jacobian (all model params + sockets)."""
@@ -158,8 +182,10 @@ class _Problem:
         if self._cache[0] == key:
             return self._cache[1], self._cache[2]
         xm, c = self.split(full)
-        model = self.start.with_parameter_vector(xm)
-        p, J = identification_jacobian(model, self.meas.q)       # (N,k,3), (N,k,3,P)
+        model, q = self.model_q(xm)
+        p, J = identification_jacobian(model, q)                 # (N,k,3), (N,k,3,Pm)
+        if len(self.cj):                                         # ∂p/∂c_i = ∂p/∂q_i · τ_i
+            J = np.concatenate([J, J[..., self.c_cols] * self.tau[:, None, None, :]], axis=-1)
         if self.meas.kind == "mocap":
             r = (p - self.meas.points)[self.mask].reshape(-1) * self.ws
             Jf = J[self.mask].reshape(-1, self.P) * self.ws
@@ -193,14 +219,14 @@ class _Problem:
     def point_residual_vectors(self, full) -> np.ndarray:
         """``(N, k, 3)`` unweighted point residual vectors (NaN where missing)."""
         xm, c = self.split(full)
-        p = tool_points(self.start.with_parameter_vector(xm), self.meas.q).reshape(len(self.meas.q), -1, 3)
+        p = tool_points(*self.model_q(xm)).reshape(len(self.meas.q), -1, 3)
         if self.meas.kind == "mocap":
             return p - self.meas.points
         return p[:, :1] - c[self.meas.socket][:, None]
 
     def point_residuals(self, full) -> np.ndarray:
         xm, c = self.split(full)
-        p = tool_points(self.start.with_parameter_vector(xm), self.meas.q)
+        p = tool_points(*self.model_q(xm))
         p = p.reshape(len(self.meas.q), -1, 3)
         if self.meas.kind == "mocap":
             return np.linalg.norm(p - self.meas.points, axis=-1)
@@ -208,10 +234,11 @@ class _Problem:
 
 
 # ----------------------------------------------------------------------------------- API
-def _forced(start: RobotModel, meas: Measurements, fix, identify_base: bool) -> dict[str, str]:
-    """Parameters fixed before any data analysis, each with its reason (METHOD.md §5)."""
+def _forced(start: RobotModel, meas: Measurements, fix, identify_base: bool, extra=()) -> dict[str, str]:
+    """Parameters fixed before any data analysis, each with its reason (METHOD.md §5);
+    ``extra``: further parameter names that may be fixed (the joint compliances)."""
     names = start.parameter_names()
-    unknown = [nm for nm in fix if nm not in names]
+    unknown = [nm for nm in fix if nm not in names and nm not in extra]
     if unknown:
         raise ValueError(f"unknown parameters to fix: {unknown}")
     reasons = fix if isinstance(fix, dict) else {}
@@ -243,6 +270,7 @@ def _forced(start: RobotModel, meas: Measurements, fix, identify_base: bool) -> 
 
 
 def _analyse_at(prob: "_Problem", full: np.ndarray, names, forced, rtol) -> Identifiability:
+    names = prob.names                       # (model parameters and compliances)
     _, J = prob.evaluate(full)
     J = J[: len(J) - prob.n_prior]          # the data decide what is identifiable, not the prior
     preferred = [nm for nm in names if nm.startswith(("tool", "base_"))]
@@ -252,15 +280,16 @@ def _analyse_at(prob: "_Problem", full: np.ndarray, names, forced, rtol) -> Iden
 
 def prepare(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bool = False,
             rtol: float = RTOL, point_sigma: float = 1e-4, distance_sigma: float = 1e-5,
-            socket_init: np.ndarray | None = None):
-    """The problem, its starting vector (model ‖ sockets) and the identifiability analysis at
-    the start: which parameters are estimated and which are fixed, and why (METHOD.md §5)."""
-    names = start.parameter_names()
-    prob = _Problem(start, meas, point_sigma, distance_sigma)
+            socket_init: np.ndarray | None = None, compliance=None):
+    """The problem, its starting vector (model ‖ compliances ‖ sockets) and the
+    identifiability analysis at the start: which parameters are estimated and which are fixed,
+    and why (METHOD.md §5). ``compliance``: ``(joints, torques)`` of :class:`_Problem`."""
+    prob = _Problem(start, meas, point_sigma, distance_sigma, compliance)
+    names = prob.names
     S = prob.S
     sockets0 = (socket_init if socket_init is not None else nominal_socket_centres(start, meas)) if S else np.zeros((0, 3))
     full0 = np.concatenate([prob.x_model0, np.asarray(sockets0, float).ravel()])
-    forced = _forced(start, meas, fix, identify_base)
+    forced = _forced(start, meas, fix, identify_base, extra=names[prob.Pm:])
     ident = _analyse_at(prob, full0, names, forced, rtol)
     return prob, full0, ident
 
@@ -269,7 +298,8 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
              loss: str = "linear", f_scale: float | None = None, point_sigma: float = 1e-4,
              distance_sigma: float = 1e-5, max_nfev: int = 200, method: str | None = None,
              rtol: float = RTOL, socket_init: np.ndarray | None = None,
-             refine: bool = True, prior: dict[str, float] | None = None) -> Identification:
+             refine: bool = True, prior: dict[str, float] | None = None,
+             register: str = "auto", compliance=None, compliance_joints=None) -> Identification:
     """Least-squares identification of the identifiable parameters [4.5].
 
     ``start``: the starting (nominal) model, also the values of fixed parameters. ``fix``:
@@ -284,6 +314,23 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     estimate, the data weighed by the residual variance of the unregularised fit (correlation-inflated), and the
     reported σ are the posterior ones. The identifiability (what is fixed) is still the data's.
 
+    ``register`` (mocap with ``identify_base``, no base or tool parameter fixed): the start's
+    world→base transform and tool points are found from the data first
+    (:func:`pipeline.identify.registration.register_start`: closed-form rigid registration of
+    the nominal predictions + tool-point least squares, alternated, several starts, the best
+    kept) — ``"auto"`` when that registration fits at least twice better than the given start
+    (the frames are then clearly unknown: data in a world frame), ``"always"``, ``"never"``. The
+    registered model is then ``res.start`` (the "nominal" the identified model is compared to;
+    its DH parameters are the given ones) and ``res.start_from`` says so.
+
+    ``compliance``: :class:`pipeline.kinematics.gravity.Inertials` — identify the joint
+    compliances ``c_i ≥ 0`` (rad/N·m) of ``q_eff = q + c·τ(q)`` with the geometry (METHOD.md §5
+    "Non-geometric errors"); τ, the gravity load torques, are computed once with the start
+    model (the geometric correction changes them by far less than their own uncertainty).
+    ``compliance_joints``: 0-based joints (default all); a joint whose τ has no effect (a
+    vertical first axis) is fixed by the rank analysis. Results: ``res.compliance`` /
+    ``res.compliance_std`` (n,), 0 / NaN for joints not estimated; ``fix`` accepts ``c<i>``.
+
     Standard deviations: ``s² (JᵀJ)⁻¹`` inflated by ``(1 + ρ)/(1 − ρ)`` where ρ is the lag-1
     autocorrelation of the point residuals in sample order — time-correlated errors (socket
     play, slow drift) carry less information than independent ones (``std_inflation``).
@@ -296,9 +343,16 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
         if unknown or bad:
             raise ValueError(f"prior: unknown parameters {unknown}" if unknown else
                              f"prior: every 1σ must be a positive number, got {bad}")
+    start, start_from = _registered_start(start, meas, fix, identify_base, register)
+    comp = None
+    if compliance is not None:
+        from pipeline.kinematics.gravity import gravity_torques
+        joints = np.arange(start.n_joints) if compliance_joints is None else np.asarray(compliance_joints, int)
+        comp = (joints, gravity_torques(start, meas.q, compliance)[:, joints])
     prob, full0, ident = prepare(start, meas, fix=fix, identify_base=identify_base, rtol=rtol,
                                  point_sigma=point_sigma, distance_sigma=distance_sigma,
-                                 socket_init=socket_init)
+                                 socket_init=socket_init, compliance=comp)
+    names = prob.names
     S = prob.S
     r0, _ = prob.evaluate(full0)
     n_rows = len(r0)
@@ -314,8 +368,14 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
             return f
 
         m = "trf" if meth == "lm" and n_rows < len(free_idx) else meth
-        sol = least_squares(lambda x: prob.evaluate(full_of(x))[0], x_start[free_idx],
+        lower = np.where((free_idx >= prob.Pm) & (free_idx < prob.P), 0.0, -np.inf)   # c_i ≥ 0
+        bounded = bool(np.isfinite(lower).any())
+        if bounded and m == "lm":
+            m = "trf"
+        x0 = x_start[free_idx]
+        sol = least_squares(lambda x: prob.evaluate(full_of(x))[0], np.maximum(x0, lower) if bounded else x0,
                             jac=lambda x: prob.evaluate(full_of(x))[1][:, free_idx], method=m,
+                            bounds=(lower, np.inf) if bounded else (-np.inf, np.inf),
                             x_scale="jac", max_nfev=max_nfev, xtol=1e-12, ftol=1e-12, gtol=1e-12, **kwargs)
         return sol, full_of(sol.x), free_idx
 
@@ -328,7 +388,7 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
         # — but only when the parameters it adds are well determined (1σ below 0.5 mm / 0.05°
         # with the correlation-inflated covariance): with noisy data such weakly identifiable
         # directions would slide, by tens of mm, to fit the noise
-        again = _analyse_at(prob, full, names, _forced(start, meas, fix, identify_base), rtol)
+        again = _analyse_at(prob, full, names, _forced(start, meas, fix, identify_base, names[prob.Pm:]), rtol)
         added = [nm for nm in again.kept if nm not in ident.kept]
         if added and set(again.kept) > set(ident.kept):
             sol2, full2, idx2 = solve(again.kept, full)
@@ -363,10 +423,15 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     corr = cov / np.outer(sd, sd) if np.all(sd > 0) else np.full_like(cov, np.nan)
 
     xm, c = prob.split(full)
-    model = start.with_parameter_vector(xm)
-    std: dict[str, float | None] = {nm: None for nm in names}
+    model = start.with_parameter_vector(xm[: prob.Pm])
+    std: dict[str, float | None] = {nm: None for nm in names[: prob.Pm]}
+    comp_value, comp_std = np.zeros(start.n_joints), np.full(start.n_joints, np.nan)
+    comp_value[prob.cj] = xm[prob.Pm:]
     for j, nm in enumerate(ident.kept):
-        std[nm] = float(sd[j])
+        if nm in std:
+            std[nm] = float(sd[j])
+        else:
+            comp_std[int(nm[1:]) - 1] = float(sd[j])
     res = prob.point_residuals(full)
     res0 = prob.point_residuals(full0)
     out = Identification(
@@ -377,7 +442,9 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
         rms_start=float(np.sqrt(np.nanmean(res0 ** 2))), rms=float(np.sqrt(np.nanmean(res ** 2))),
         n_samples=len(meas.q), nfev=nfev, seconds=time.perf_counter() - t0,
         success=bool(sol.status > 0), message=str(sol.message), std_inflation=inflation,
-        prior=dict(prior or {}))
+        prior=dict(prior or {}), start_from=start_from,
+        compliance=comp_value if compliance is not None else None,
+        compliance_std=comp_std if compliance is not None else None, inertials=compliance)
     # rigid motions aside whenever the base is not given (closed chain, or identified with the
     # model): the nominal is then scored after registration, so its rigid part is no error
     _workspace_check(out, cov[: ident.rank, : ident.rank], rigid_free=meas.kind == "closed_chain" or identify_base)
@@ -386,6 +453,27 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
         out.warnings.append(f"untrusted: too few measurements ({n_rows} residuals for {len(free_idx)} unknowns, "
                             f"fewer than {MIN_REDUNDANCY}× redundancy): the fit can match them without being right")
     return out
+
+
+def _registered_start(start: RobotModel, meas: Measurements, fix, identify_base: bool,
+                      register: str) -> tuple[RobotModel, str]:
+    """The start of a mocap identification in an unknown world frame (``identify`` ``register``)."""
+    if register not in ("auto", "always", "never"):
+        raise ValueError(f"register must be 'auto', 'always' or 'never', got {register!r}")
+    if (register == "never" or meas.kind != "mocap" or not identify_base
+            or any(nm.startswith(("base_", "tool")) for nm in fix)):
+        return start, "given"
+    from pipeline.identify.registration import register_start
+    reg = register_start(start, meas.q, meas.points)
+    pts = np.asarray(meas.points, float).reshape(len(meas.q), -1, 3)
+    if start.n_tool_points != pts.shape[1]:
+        return reg.model, f"data: registration ({reg.start} start, RMS {reg.rms * 1e3:.3f} mm)"
+    e = np.linalg.norm(tool_points(start, meas.q).reshape(pts.shape) - pts, axis=-1)
+    rms_given = float(np.sqrt(np.nanmean(e ** 2)))
+    if register == "always" or reg.rms < 0.5 * rms_given:
+        return reg.model, (f"data: registration ({reg.start} start, RMS {reg.rms * 1e3:.3f} mm against "
+                           f"{rms_given * 1e3:.1f} mm for the given frames)")
+    return start, "given"
 
 
 def _workspace_check(res: Identification, cov: np.ndarray, rigid_free: bool) -> None:
@@ -398,7 +486,12 @@ def _workspace_check(res: Identification, cov: np.ndarray, rigid_free: bool) -> 
     res.workspace_correction = corr = U.correction_rms(res.start, res.model, q, rigid_free)
     if not np.all(np.isfinite(cov)):
         return
-    res.workspace_sigma = sig = U.prediction_sigma(res.model, res.free, cov, q, rigid_free)
+    geo = [j for j, nm in enumerate(res.free) if not (nm[:1] == "c" and nm[1:].isdigit())]   # no compliances
+    res.workspace_sigma = sig = U.prediction_sigma(res.model, [res.free[j] for j in geo], cov[np.ix_(geo, geo)],
+                                                   q, rigid_free)
+    if res.start_from != "given" and not any(nm.rstrip("0123456789") in ("a", "d", "alpha", "theta")
+                                             for nm in res.free):
+        return      # a registration only, started from the data's own registration: no robot correction to judge
     k = U.expected_improvement(sig, corr)
     what = (f"expected improvement over the start model ×{k:.2f} (the model's own position uncertainty "
             f"over the joint range is 1σ {sig * 1e3:.3f} mm RMS, its correction {corr * 1e3:.3f} mm RMS)")

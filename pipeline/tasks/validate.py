@@ -63,7 +63,10 @@ def validation_points(catalog, model: RobotModel, session: str, model_frame: str
     """What a validation compares on one session: ``q`` ``(N, n)``, ``predicted`` and
     ``target`` ``(N, k, 3)`` and the ``model`` that predicted them.
 
-    Sphere sessions: the target is the socket centre, the mean of the predictions. Mocap and
+    Sphere sessions: the target is the socket centre, the mean of the predictions; a model
+    calibrated with another tool gets the ball offset fitted on the session first (the
+    nominal model keeps the session's drawing ball)
+    (:func:`pipeline.identify.validation.scored_sphere_model`, as on mocap sets). Mocap and
     static sessions: the measured points, predicted by the model validation scores —
     ``align``: ``auto`` re-registers the model's base to the data (6 dof rigid fit) when the
     data's frame is not the model's (a closed-chain model on mocap data, or a ``frame: world``
@@ -75,7 +78,9 @@ def validation_points(catalog, model: RobotModel, session: str, model_frame: str
     m, other_tool = _with_session_tool(model, tool, tool_nominal)
     if spec.kind == "sphere":
         q = validation_samples(catalog, session)
-        m = m.with_tool_points(m.tool_points[:1])
+        # another tool's model (mocap / GEO: a marker body) gets the ball fitted; the nominal
+        # keeps the session's drawing ball (``tool_nominal`` None)
+        m = V.scored_sphere_model(m, q, fit_tool=other_tool and tool_nominal is not None)
         pred = V.predicted_points(m, q)
         return {"q": q, "predicted": pred, "target": np.broadcast_to(pred.mean(axis=0), pred.shape), "model": m}
     if spec.kind == "static":

@@ -27,11 +27,11 @@ Writes raw sessions (``session.yaml`` files that name the external files by a ``
 2. **FIGAROH TIAGo mocap** (``figaroh_tiago_mocap/*.csv``, roles from ``protocol.yaml``, sha256
    checked): static pose tables (``kind: static``, ``frame: world``: the Qualisys ``base_frame``
    body, fixed to the robot base, relation to ``base_link`` unknown) with the four hand-body points
-   as four tool points. The robot YAML carries the registration fitted on the training file only
-   (world→base 6 + four tool points 12, nominal joints), which is the identification's start and
-   the "nominal" (registration-only) baseline; datasets ``tiago_full`` (every identifiable DH
-   parameter) and ``tiago_offsets`` (joint offsets only, as figaroh's ``joint_offset`` level),
-   trained on the training file, validated on all four files.
+   as four tool points. The robot YAML is the URDF only (no hand-made start: the identification
+   registers the nominal model to the data itself); datasets ``tiago_registration`` (nominal
+   joints, world→base 6 + four tool points 12: the protocol's "registration only" baseline),
+   ``tiago_full`` (every identifiable DH parameter) and ``tiago_offsets`` (joint offsets only, as
+   figaroh's ``joint_offset`` level), trained on the training file, validated on all four files.
 
 ``--run`` also runs the pipeline on every config (``<processed>/<config>``, ``<reports>/<config>``)
 and writes ``<reports>/real_data.md`` with what the pipeline does not compute: the predicted
@@ -56,16 +56,17 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 HOLE_DISTANCE = 0.050            # m, between the two sockets of the MUKCa board
-# Held at nominal for the ball-on-flange closed chain (a gauge choice, fixed before any fit):
-# - theta1: a rotation of the whole chain about the joint-1 axis moves every socket rigidly, which
-#   the free socket centres absorb exactly (the cost is invariant; only d1 is caught automatically);
-# - a7, alpha7, d7, theta7: the ball sits (within 0.1 mm) on the joint-7 axis, so the URDF's ball
-#   offset lives in a7/d7 and theta7 is the polar angle of an 0.09 mm offset; the tool point
-#   (x, y, z in frame 7) carries the ball instead (Cartesian, well conditioned);
-# - alpha6, theta6: with the ball on axis 7 the ball is a fixed 3-vector in frame 6, spanned by
-#   a6, d6 and tool_z; alpha6 and theta6 only add two near-null directions (relative singular
-#   values ~5e-5), along which the fit slides by tens of mm without changing any prediction.
-PANDA_FIX = ["theta1", "alpha6", "theta6", "a7", "alpha7", "d7", "theta7"]
+# No fix lists: the pipeline chooses the gauge itself (pipeline.identify.least_squares._forced and
+# identifiability.analyse, each fixed parameter with its reason in the parameters table):
+# - theta1, d1: a rotation about / shift along the joint-1 axis moves every socket rigidly, which
+#   the free socket centres absorb exactly (closed chain: fixed before any analysis);
+# - a7, alpha7, d7, theta7: the ball sits (within 0.1 mm) on the joint-7 axis, so the tool point
+#   (x, y, z in frame 7, ranked first) carries the ball and these are linearly dependent on it;
+# - two of alpha6, theta6, d6: with the ball on axis 7 the ball is a fixed 3-vector in frame 6;
+#   they add near-null directions (relative pivots 0.8–5·10⁻⁴, a ×85–500 gap below the
+#   genuine ones), fixed by the gap rule (identifiability.GAP).
+# The hand-written list used before (same predictions, same rank 23), for comparison only:
+PANDA_FIX_BEFORE = ["theta1", "alpha6", "theta6", "a7", "alpha7", "d7", "theta7"]
 SKIP_FOLDERS = {"panda_2_clean": "panda_2", "panda_4_clean": "panda_4"}   # identical subsets
 UNIT_OF = {"panda_3_bis": "panda_3"}                                         # same robot unit
 TIAGO_JOINTS = ["torso_lift_joint"] + [f"arm_{i}_joint" for i in range(1, 8)]
@@ -137,8 +138,7 @@ def _closed_chain(folder: str, pls: list[str], description: str) -> dict:
     return {"method": "closed_chain", "description": description,
             "sessions": [session_name(folder, pl, h) for pl in pls for h in (0, 1)],
             "distances": [{"points": [f"{folder}/{pl}/h0", f"{folder}/{pl}/h1"], "value": HOLE_DISTANCE}
-                          for pl in pls],
-            "fix": list(PANDA_FIX)}
+                          for pl in pls]}
 
 
 def write_mukca(ext: Path, raw: Path, configs: Path, units: list[str] | None = None) -> list[Path]:
@@ -164,7 +164,7 @@ def write_mukca(ext: Path, raw: Path, configs: Path, units: list[str] | None = N
                 dump(raw / session_name(folder, pl, h) / "session.yaml",
                      {"robot": str(robot.resolve()), "kind": "sphere", "point": f"{folder}/{pl}/h{h}",
                       "description": f"MUKCa {folder}, socket board at '{pl}', ball in hole {h} "
-                                     f"(external file, not copied)",
+                                     f"(external file, not copied)", "external": True,
                       "joints": {"file": external_ref(src, raw / session_name(folder, pl, h)),
                                  "format": "configs"}})
     written = []
@@ -214,29 +214,6 @@ def read_tiago(path: Path):
     return q, pts
 
 
-def tiago_registration(model, q: np.ndarray, pts: np.ndarray, iterations: int = 300):
-    """Rough first fit, nominal joints: world→base transform and the four hand points in the last
-    DH frame. Start: rigid fit of the last-frame origins onto the centroids of the four points;
-    then alternate (points = mean of the measurements mapped into the last frame; transform =
-    rigid fit of the predicted onto the measured points); then least squares on both."""
-    from pipeline.geometry import fit_rigid_transform
-    from pipeline.identify.least_squares import Measurements, identify
-    from pipeline.kinematics.fk import fk_last
-
-    T = fk_last(model.replace(T_world_base=np.eye(4)), q)        # base → last frame
-    X, _ = fit_rigid_transform(T[:, :3, 3], pts.mean(axis=1))
-    for _ in range(iterations):
-        W = X @ T
-        local = np.einsum("nji,nkj->nki", W[:, :3, :3], pts - W[:, None, :3, 3])
-        tool = local.mean(axis=0)
-        pred = np.einsum("nij,kj->nki", T[:, :3, :3], tool) + T[:, None, :3, 3]
-        X, _ = fit_rigid_transform(pred.reshape(-1, 3), pts.reshape(-1, 3))
-    start = model.replace(T_world_base=X).with_tool_points(tool)
-    dh = [n for n in start.parameter_names() if not n.startswith(("tool", "base"))]
-    res = identify(start, Measurements(q, points=pts), fix=dh, identify_base=True)
-    return res.model, res.rms
-
-
 def write_tiago(ext: Path, raw: Path, configs: Path) -> Path:
     from pipeline.io.urdf import model_from_urdf
 
@@ -247,18 +224,16 @@ def write_tiago(ext: Path, raw: Path, configs: Path) -> Path:
     if len(train) != 1:
         raise SystemExit(f"protocol.yaml names {len(train)} training files, expected 1")
     nominal = model_from_urdf(urdf, "base_link", "arm_7_link")
-    q, pts = read_tiago(train[0])
-    reg, rms = tiago_registration(nominal, q, pts)
+    # what a lab writes: the URDF only. The Qualisys base_frame body -> DH frame 0 transform and
+    # the four hand-body points are unknown; the identification finds its start from the data
+    # (pipeline.identify.registration, `register="auto"` in identify()).
     robot = dump(configs / "tiago_mocap.yaml",
                  {"robot": "tiago_mocap",
                   "description": "TIAGo arm of the FIGAROH mocap data: tiago_upstream.urdf base_link -> arm_7_link "
-                                 "(torso prismatic + 7 revolute), nominal joints; T_world_base (Qualisys base_frame "
-                                 "body -> DH frame 0) and the four hand-body points BL, BR, TR, TL (last DH frame) "
-                                 f"fitted on the training file only (registration only, RMS {rms * 1e3:.2f} mm)",
-                  "urdf": {"file": str(urdf), "base_link": "base_link", "tip_link": "arm_7_link"},
-                  "tool_points": [[round(float(v), 6) for v in p] for p in reg.tool_points],
-                  "T_world_base": [[round(float(v), 9) for v in r] for r in reg.T_world_base]},
-                 "# Generated by configs/examples/real/make_sessions.py (registration fitted on the training file).\n")
+                                 "(torso prismatic + 7 revolute); world frame (Qualisys base_frame body) and the four "
+                                 "hand-body points BL, BR, TR, TL unknown (found from the data by the identification)",
+                  "urdf": {"file": str(urdf), "base_link": "base_link", "tip_link": "arm_7_link"}},
+                 "# Generated by configs/examples/real/make_sessions.py (the URDF only; no hand-made start).\n")
     sessions = []
     for role, sid, f in files:
         name = f"tiago__{TIAGO_ROLE_TAG.get(role, role)}_{sid}"
@@ -266,7 +241,7 @@ def write_tiago(ext: Path, raw: Path, configs: Path) -> Path:
         dump(raw / name / "session.yaml",
              {"robot": str(robot.resolve()), "kind": "static",
               "description": f"FIGAROH TIAGo Qualisys static postures, session {sid}, protocol role '{role}' "
-                             "(external file, not copied)",
+                             "(external file, not copied)", "external": True,
               "table": {"file": external_ref(f, raw / name), "frame": "world", "joint_columns": TIAGO_JOINTS,
                         "units": "m"}})
     train_session = sessions[[r for r, _, _ in files].index("training")]
@@ -274,8 +249,12 @@ def write_tiago(ext: Path, raw: Path, configs: Path) -> Path:
     # joint offsets only: every a, alpha, d held at nominal except d1 (the torso's offset), and
     # theta1 (the prismatic torso's constant rotation, not an offset)
     offsets_fix = [n for n in names if n.startswith(("a", "d")) and n != "d1"] + ["theta1"]
+    registration_fix = [n for n in names if n.rstrip("0123456789") in ("a", "d", "alpha", "theta")]
     cfg = {"robot": str(robot.resolve()),
            "datasets": {
+               "tiago_registration": {"method": "mocap", "sessions": [train_session], "fix": registration_fix,
+                                      "description": "registration only (the held-out protocol's baseline): nominal "
+                                                     "joints, world→base + 4 tool points fitted on the training file"},
                "tiago_full": {"method": "mocap", "sessions": [train_session],
                               "description": "every identifiable DH parameter + world→base + 4 tool points, "
                                              "training file only"},
@@ -313,6 +292,7 @@ def hole_distances(processed: Path, config: Path) -> list[dict]:
             if len(d) and len(v):
                 rows.append({"model": ds, "validation": entry, "distance_mm": float(d.predicted.iloc[0] * 1e3),
                              "spread_mean_mm": float(v["mean"].iloc[0] * 1e3),
+                             "spread_rms_mm": float(v["rms"].iloc[0] * 1e3),
                              "spread_max_mm": float(v["max"].iloc[0] * 1e3)})
     return rows
 
@@ -326,7 +306,7 @@ def tiago_no_realign(raw: Path, reports: Path, config: Path) -> list[dict]:
     from pipeline.io.models import load_model
 
     cfg = load_yaml(PipelineFile, config)
-    models = {"registration only (nominal)": load_model(cfg.robot)}
+    models = {}
     for ds in cfg.datasets:
         y = reports / ds / "model.yaml"
         if y.exists():
@@ -390,6 +370,40 @@ def mukca_summary(rows: list[dict], config: Path) -> list[dict]:
     return out
 
 
+def mukca_heldout(rows: list[dict], config: Path, folder: str, other_folders: bool = False) -> dict:
+    """Issue 15's MUKCa targets for one folder: every model trained on a single placement,
+    scored on the folder's other placements (``other_folders``: on every other placement of the
+    unit's config, e.g. panda_3_bis for panda_3). Per model: the median over those held-out
+    placements of the RMS spread (mm) and of |predicted hole distance − 50 mm|; then the typical
+    training placement (median over the models) and the worst model."""
+    from pipeline.config import PipelineFile, load_yaml
+
+    cfg = load_yaml(PipelineFile, config)
+    place = {v: _where(cfg.datasets[v].sessions[0]) for v in cfg.validation}
+    by = {(r["model"], r["validation"]): r for r in rows}
+    per = {}
+    for ds, spec in cfg.datasets.items():
+        trained = {_where(s) for s in spec.sessions}
+        if len(trained) != 1 or next(iter(trained))[0] != folder or (ds, cfg.validation[0]) not in by:
+            continue
+        held = [v for v in cfg.validation if place[v] not in trained and (other_folders or place[v][0] == folder)]
+        if not held:
+            continue
+        per[ds] = {"held_out": held,
+                   "spread_rms_mm": float(np.median([by[(ds, v)]["spread_rms_mm"] for v in held])),
+                   "dd_mm": float(np.median([abs(by[(ds, v)]["distance_mm"] - HOLE_DISTANCE * 1e3) for v in held])),
+                   "worst_held_out_spread_rms_mm": float(max(by[(ds, v)]["spread_rms_mm"] for v in held)),
+                   "worst_held_out_dd_mm": float(max(abs(by[(ds, v)]["distance_mm"] - HOLE_DISTANCE * 1e3) for v in held))}
+    if not per:
+        return {"folder": folder, "models": {}}
+    sp = [m["spread_rms_mm"] for m in per.values()]
+    dd = [m["dd_mm"] for m in per.values()]
+    return {"folder": folder, "models": per, "typical_spread_rms_mm": float(np.median(sp)),
+            "typical_dd_mm": float(np.median(dd)), "worst_spread_rms_mm": float(max(sp)),
+            "worst_spread_model": max(per, key=lambda k: per[k]["spread_rms_mm"]),
+            "worst_dd_mm": float(max(dd)), "worst_dd_model": max(per, key=lambda k: per[k]["dd_mm"])}
+
+
 def cross_matrix(ext: Path, reports: Path, configs: Path) -> list[dict]:
     """Each folder's pooled model (its only model when it has one placement) on every folder's
     data: mean spread (mm) over all its placements — which folders behave as one robot."""
@@ -417,6 +431,180 @@ def cross_matrix(ext: Path, reports: Path, configs: Path) -> list[dict]:
     return rows
 
 
+# --------------------------------------------------------------------------- compliance (core API)
+# Joint compliance under gravity (issue 15 item 4) is in the core (identify(compliance=Inertials));
+# `pipeline run` does not pass it yet, so these extras call the API on the same data.
+PANDA_INERTIALS = Path(__file__).resolve().parent / "panda_inertials.yaml"
+
+
+def _origin(el) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    if el is not None:
+        T[:3, :3] = Rotation.from_euler("xyz", [float(v) for v in el.get("rpy", "0 0 0").split()]).as_matrix()
+        T[:3, 3] = [float(v) for v in el.get("xyz", "0 0 0").split()]
+    return T
+
+
+def urdf_body_inertials(urdf: Path, base_link: str, joints: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Per joint of ``joints``: the mass (kg) and centre of mass (m, in ``base_link`` with every
+    joint at 0) of everything it moves but the next joint of the list moves not — each link's
+    ``<inertial>`` goes to the nearest listed joint above it (fixed joints, grippers and other
+    branches included); links fixed to the base are left out."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(urdf).getroot()
+    parent_joint = {j.find("child").get("link"): j for j in root.findall("joint")}
+    mass, moment = np.zeros(len(joints)), np.zeros((len(joints), 3))
+    for link in root.findall("link"):
+        inert = link.find("inertial")
+        if inert is None or float(inert.find("mass").get("value")) == 0:
+            continue
+        T, owner, name = _origin(inert.find("origin")), None, link.get("name")
+        while name != base_link and name in parent_joint:
+            j = parent_joint[name]
+            if owner is None and j.get("name") in joints:
+                owner = joints.index(j.get("name"))
+            T = _origin(j.find("origin")) @ T
+            name = j.find("parent").get("link")
+        if name != base_link or owner is None:
+            continue
+        m = float(inert.find("mass").get("value"))
+        mass[owner] += m
+        moment[owner] += m * T[:3, 3]
+    return mass, moment / np.where(mass > 0, mass, 1.0)[:, None]
+
+
+def panda_inertials(model):
+    """The MUKCa Panda's :class:`Inertials` from ``panda_inertials.yaml`` (example-robot-data)."""
+    from pipeline.kinematics.gravity import inertials_from_base
+
+    data = yaml.safe_load(PANDA_INERTIALS.read_text())["joints"]
+    return inertials_from_base(model, [data[j]["mass"] for j in model.joint_names],
+                               [data[j]["com"] for j in model.joint_names], frame="world")
+
+
+def tiago_inertials(model, urdf: Path):
+    """TIAGo :class:`Inertials` from the URDF's own ``<inertial>`` (gravity −z of base_link)."""
+    from pipeline.kinematics.gravity import inertials_from_base
+
+    mass, com = urdf_body_inertials(urdf, "base_link", list(model.joint_names))
+    return inertials_from_base(model, mass, com, frame="world")
+
+
+def _mukca_q(ext: Path, folder: str, placement: str):
+    q = [np.loadtxt(ext / "mukca_sockets" / folder / placement / f"hole_{h}.csv", delimiter=",", ndmin=2) for h in (0, 1)]
+    return np.vstack(q), np.repeat([0, 1], [len(q[0]), len(q[1])])
+
+
+def mukca_compliance(ext: Path, configs: Path, folder: str) -> dict:
+    """Per single-placement model of ``folder`` (as the pipeline's datasets, plain gauge), rigid
+    and with joint compliance: the median over the folder's other placements of the RMS spread
+    and |Δd| (mm), then the typical (median) and the worst model — ``mukca_heldout``'s numbers."""
+    from pipeline.identify.least_squares import Measurements, identify
+    from pipeline.identify.validation import closed_chain_errors, predicted_points, socket_centres
+    from pipeline.io.models import load_model
+    from pipeline.kinematics.gravity import deflected, gravity_torques
+
+    nominal = load_model(configs / "panda_mukca.yaml")
+    inert = panda_inertials(nominal)
+    pls = mukca_placements(ext.resolve())[folder]
+    data = {pl: _mukca_q(ext, folder, pl) for pl in pls}
+
+    def score(res, q, s):
+        if res.compliance is not None:
+            q = deflected(q, res.compliance, gravity_torques(res.model, q, inert))
+        c = socket_centres(predicted_points(res.model, q)[:, 0], s)
+        return (float(np.sqrt(np.mean(closed_chain_errors(res.model, q, s) ** 2)) * 1e3),
+                abs(float(np.linalg.norm(c[0] - c[1])) - HOLE_DISTANCE) * 1e3)
+
+    out = {}
+    for variant, kw in (("rigid", {}), ("compliance", {"compliance": inert})):
+        per = {}
+        for pl, (q, s) in data.items():
+            res = identify(nominal, Measurements(q, socket=s, distances=((0, 1, HOLE_DISTANCE),)), **kw)
+            held = [score(res, *data[o]) for o in pls if o != pl]
+            per[dataset_name(folder, pl)] = {
+                "spread_rms_mm": float(np.median([h[0] for h in held])), "dd_mm": float(np.median([h[1] for h in held])),
+                "trusted": res.trusted,
+                "compliance_mrad_per_Nm": None if res.compliance is None else (res.compliance * 1e3).round(4).tolist()}
+        sp, dd = [m["spread_rms_mm"] for m in per.values()], [m["dd_mm"] for m in per.values()]
+        out[variant] = {"models": per, "typical_spread_rms_mm": float(np.median(sp)), "typical_dd_mm": float(np.median(dd)),
+                        "worst_spread_rms_mm": float(max(sp)), "worst_dd_mm": float(max(dd))}
+    return out
+
+
+def tiago_compliance(ext: Path) -> list[dict]:
+    """TIAGo models fitted on the training file by the API (plain start: URDF only), rigid and
+    with joint compliance; BL norm RMSE (mm) with the model's own world→base on every file."""
+    from pipeline.identify.least_squares import Measurements, identify
+    from pipeline.identify.validation import mocap_errors
+    from pipeline.io.urdf import model_from_urdf
+    from pipeline.kinematics.gravity import deflected, gravity_torques
+
+    urdf = ext.resolve() / "figaroh_tiago_mocap" / "tiago_upstream.urdf"
+    nominal = model_from_urdf(urdf, "base_link", "arm_7_link")
+    inert = tiago_inertials(nominal, urdf)
+    files = tiago_files(ext.resolve())
+    data = {f"tiago__{TIAGO_ROLE_TAG.get(r, r)}_{sid}": read_tiago(f) for r, sid, f in files}
+    q, pts = next(v for k, v in data.items() if "__train_" in k)
+    names = nominal.parameter_names()
+    levels = {"registration": [n for n in names if n.rstrip("0123456789") in ("a", "d", "alpha", "theta")],
+              "offsets": [n for n in names if n.startswith(("a", "d")) and n != "d1"] + ["theta1"], "full": []}
+    start = nominal.with_tool_points(np.zeros((4, 3)))
+    rows = []
+    for level, fix in levels.items():
+        for variant, kw in (("rigid", {}), ("compliance", {"compliance": inert})):
+            if level == "registration" and variant == "compliance":
+                continue
+            res = identify(start, Measurements(q, points=pts), identify_base=True, fix=fix, **kw)
+            row = {"model": f"{level}" + (" + compliance" if kw else ""), "trusted": res.trusted,
+                   "compliance_mrad_per_Nm": None if res.compliance is None else (res.compliance * 1e3).round(3).tolist()}
+            for s, (qq, pp) in data.items():
+                if res.compliance is not None:
+                    qq = deflected(qq, res.compliance, gravity_torques(res.model, qq, inert))
+                e = mocap_errors(res.model, qq, pp, align=False)
+                row[s] = float(np.sqrt(np.nanmean(e[:, 0] ** 2)) * 1e3)
+            rows.append(row)
+    return rows
+
+
+def tiago_cv(ext: Path, k: int = 5, seed: int = 0) -> dict:
+    """Model selection for TIAGo by grouped K-fold CV on the training file only (one posture
+    per group; :func:`pipeline.identify.selection.cross_validate`) over the ladder registration /
+    offsets / full / + compliance / full with a 1 mm, 0.1° prior; the winner refitted on the whole
+    training file and scored (BL norm RMSE, mm, no re-registration) on every file."""
+    from pipeline.identify.least_squares import Measurements, prior_sigmas
+    from pipeline.identify.selection import cross_validate
+    from pipeline.identify.validation import mocap_errors
+    from pipeline.io.urdf import model_from_urdf
+    from pipeline.kinematics.gravity import deflected, gravity_torques
+
+    urdf = ext.resolve() / "figaroh_tiago_mocap" / "tiago_upstream.urdf"
+    nominal = model_from_urdf(urdf, "base_link", "arm_7_link")
+    inert = tiago_inertials(nominal, urdf)
+    files = tiago_files(ext.resolve())
+    data = {f"tiago__{TIAGO_ROLE_TAG.get(r, r)}_{sid}": read_tiago(f) for r, sid, f in files}
+    q, pts = next(v for key, v in data.items() if "__train_" in key)      # the training file only
+    names = nominal.parameter_names()
+    dh = [n for n in names if n.rstrip("0123456789") in ("a", "d", "alpha", "theta")]
+    offsets = [n for n in names if n.startswith(("a", "d")) and n != "d1"] + ["theta1"]
+    ladder = {"registration": {"fix": dh}, "offsets": {"fix": offsets}, "full": {},
+              "offsets + compliance": {"fix": offsets, "compliance": inert}, "full + compliance": {"compliance": inert},
+              "full, prior 1 mm / 0.1°": {"prior": prior_sigmas(nominal, TIAGO_PRIOR["length"], TIAGO_PRIOR["angle"])}}
+    sel = cross_validate(nominal.with_tool_points(np.zeros((4, 3))), Measurements(q, points=pts), ladder,
+                         groups=np.arange(len(q)), k=k, seed=seed, common={"identify_base": True})
+    res, scores = sel.model, {}
+    for key, (qq, pp) in data.items():
+        if res.compliance is not None:
+            qq = deflected(qq, res.compliance, gravity_torques(res.model, qq, inert))
+        e = mocap_errors(res.model, qq, pp, align=False)
+        scores[key] = float(np.sqrt(np.nanmean(e[:, 0] ** 2)) * 1e3)
+    return {"selected": sel.best, "k": k, "seed": seed, "table": sel.table, "lines": sel.summary_lines(),
+            "trusted": res.trusted, "warnings": res.warnings, "bl_rmse_mm": scores}
+
+
 def md(rows: list[dict], cols: list[str]) -> list[str]:
     out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
@@ -432,7 +620,15 @@ MUKCA_SUMMARY_COLS = ["model", "placements", "in_sample_mm", "held_out_n", "held
 def run_all(raw: Path, configs: list[Path], processed: Path, reports: Path, scheduler: str = "sync",
             external: Path | None = None) -> dict:
     """``pipeline run`` on every config, then the extra tables (``<reports>/real_data.md``)."""
-    from pipeline.run import run_pipeline
+    import importlib
+    import inspect
+
+    for where in ("pipeline.dag.run", "pipeline.cli.run", "pipeline.run"):   # wherever the shell keeps it
+        try:
+            run_pipeline = importlib.import_module(where).run_pipeline
+            break
+        except (ImportError, AttributeError):
+            continue
 
     codes, extras, summaries = {}, {}, {}
     lines = ["# Real data: extra tables (make_sessions.py --run)", "",
@@ -441,8 +637,11 @@ def run_all(raw: Path, configs: list[Path], processed: Path, reports: Path, sche
              "`held_out` = the other placements of the same folder, `other_folder` = the unit's other folder.", ""]
     for c in configs:
         name = c.stem
+        # the TIAGo config keeps tiago_full, which the pipeline flags untrusted (d6 steps +15 mm), for
+        # comparison: its verdict stays in the reports, the exit code is about failures
+        extra = {"allow_untrusted": True} if "allow_untrusted" in inspect.signature(run_pipeline).parameters else {}
         codes[name] = run_pipeline(config=c, raw=raw, processed=processed / name, reports=reports / name,
-                                   scheduler=scheduler, verbose=False)
+                                   scheduler=scheduler, verbose=False, **extra)
         if name.startswith("mukca_"):
             rows = hole_distances(processed / name, c)
             extras[name] = rows
