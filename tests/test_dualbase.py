@@ -453,3 +453,275 @@ def test_coplanar_table_is_an_input_error(tmp_path):
                tmp_path / "out", tmp_path / "rep")
     msg = str(exc.value)
     assert "m.csv" in msg and "coplanar" in msg and "robot 'B2', point p3, group 'all'" in msg
+
+
+# ------------------------------------------------------------------ coplanar teach points, near
+def pendant_point(rng, n=14, sigma=0.0):
+    """A calibration point and teach points that share one x (taught on the pendant), 0.3–0.6 m
+    from the point along x; the point's mirror image through that plane is the other solution."""
+    p = np.array([1.55, -0.09, 0.1]) + rng.normal(size=3) * 0.05
+    x = p[0] - rng.uniform(0.3, 0.6)
+    t = np.column_stack([np.full(n, x), p[1] + rng.uniform(-0.35, 0.35, n),
+                         p[2] + rng.uniform(-0.1, 0.5, n)])
+    L = np.linalg.norm(t - p, axis=1)
+    return p, t, L + rng.normal(size=n) * sigma, np.array([2 * x - p[0], p[1], p[2]])
+
+
+@settings(max_examples=30, deadline=None)
+@given(seeds)
+def test_coplanar_teach_points_with_a_rough_position_give_the_point_exactly(seed):
+    rng = np.random.default_rng(seed)
+    p, t, L, mirror = pendant_point(rng, n=int(rng.integers(4, 15)))
+    s = np.linalg.svd(t - t.mean(axis=0), compute_uv=False)
+    assume(s[2] < 1e-12 * s[0] and s[1] > 0.05 * s[0])   # coplanar, well spread in the plane
+    with pytest.raises(DegenerateGeometry, match="near_mm"):
+        multilaterate(t, L)
+    near = p + rng.normal(size=3) * 0.03                     # a CAD position, ~3 cm off
+    fit = multilaterate(t, L, near=near)
+    np.testing.assert_allclose(fit.point, p, atol=1e-9)
+    np.testing.assert_allclose(fit.mirror, mirror, atol=1e-9)
+    assert fit.coplanar and fit.rms < 1e-9 and fit.mirror_rms < 1e-9
+    assert fit.mirror_distance == pytest.approx(2 * (p[0] - t[0, 0]), abs=1e-9)
+    assert fit.near_distance == pytest.approx(np.linalg.norm(near - p), abs=1e-9)
+    # a rough position on the other side picks the mirror image: near decides, not the data
+    other = multilaterate(t, L, near=mirror + rng.normal(size=3) * 0.03)
+    np.testing.assert_allclose(other.point, mirror, atol=1e-9)
+
+
+def test_coplanar_estimate_agrees_with_its_covariance():
+    """Noisy coplanar sets: (p̂ − p) ~ N(0, σ²(JᵀJ)⁻¹) at the truth (mean χ²(3) = 3 ± 0.25 for
+    100 sets), so the out-of-plane coordinate is as well determined as the report says."""
+    rng = np.random.default_rng(31)
+    chi2 = []
+    for _ in range(100):
+        p, t, L, _ = pendant_point(rng, sigma=SIGMA)
+        fit = multilaterate(t, L, near=p + [0.02, -0.02, 0.01])
+        J = unit(p - t)
+        e = fit.point - p
+        chi2.append(e @ np.linalg.solve(SIGMA ** 2 * np.linalg.inv(J.T @ J), e))
+        assert not fit.gross.any()
+    assert 2.25 < np.mean(chi2) < 3.75 and max(chi2) < 25
+
+
+def test_gross_errors_are_flagged_on_coplanar_teach_points():
+    rng = np.random.default_rng(32)
+    p, t, L, _ = pendant_point(rng, sigma=SIGMA)
+    bad = L.copy()
+    bad[6] += 4.0 * MM
+    fit = multilaterate(t, bad, near=p + 0.03)
+    assert list(np.flatnonzero(fit.gross)) == [6]
+    keep = np.setdiff1d(np.arange(14), [6])
+    np.testing.assert_allclose(fit.point, multilaterate(t[keep], L[keep], near=p + 0.03).point,
+                               atol=1e-10)
+
+
+def test_an_indecisive_rough_position_is_refused():
+    rng = np.random.default_rng(33)
+    p, t, L, mirror = pendant_point(rng)
+    on_plane = (p + mirror) / 2 + [0.0, 0.2, 0.0]            # equidistant from both solutions
+    with pytest.raises(DegenerateGeometry, match="does not pick a side"):
+        multilaterate(t, L, near=on_plane)
+
+
+def test_collinear_teach_points_are_refused_even_with_a_rough_position():
+    rng = np.random.default_rng(34)
+    p, t, _, _ = pendant_point(rng)
+    t[:, 2] = p[2] + 0.2                                      # one x and one z: a line
+    with pytest.raises(DegenerateGeometry, match="line"):
+        multilaterate(t, np.linalg.norm(t - p, axis=1), near=p)
+
+
+def test_nearly_coplanar_teach_points_take_the_side_of_the_rough_position():
+    rng = np.random.default_rng(4)
+    p, t, _, _ = one_point(rng)
+    t[:, 2] = 0.3 + rng.normal(size=len(t)) * 0.05 * MM       # as in the ambiguity test above
+    L = np.linalg.norm(t - p, axis=1) + rng.normal(size=len(t)) * 0.05 * MM
+    loose = FitSettings(coplanar_tol=1e-6)
+    fit = multilaterate(t, L, loose, near=p + [0.02, 0.0, -0.03])
+    assert np.linalg.norm(fit.point - p) < 1 * MM and not fit.coplanar
+    assert fit.mirror[2] > 0.3 > p[2]                         # the mirror is above the plane
+    assert fit.mirror_distance == pytest.approx(2 * (0.3 - p[2]), abs=2 * MM)
+
+
+# ------------------------------------------------------------------ only some points measured
+def test_a_robot_with_only_some_points_gets_its_points_and_a_note():
+    rng = np.random.default_rng(35)
+    bases, T_B2_B1 = truth_bases(rng)
+    bases["B3"] = make_transform(rodrigues([0, 0, 1], 1.2), [0.9, 0.05, 0.02])
+    tab = synthetic_table(bases, NOMINAL, rng, length_noise=0.0, measured={"B3": ("p1", "p3")})
+    res = calibrate(tab, ["B1", "B2", "B3"], NOMINAL)
+    for k, point in enumerate(POINTS):
+        assert res.has_point("B3", point) == (point != "p2")
+        if point != "p2":
+            np.testing.assert_allclose(res.point("B3", point, "A").fit.point,
+                                       transform_points(bases["B3"], NOMINAL[k]), atol=1e-9)
+    assert not res.has_frame("B3", "G") and not res.has_frame("B3", "B1")
+    np.testing.assert_allclose(res.frame("B2", "B1"), T_B2_B1, atol=1e-9)
+    assert any("'B3' measured only p1, p3" in n and "no T_B3_G" in n for n in res.notes)
+    rep = res.repeatability.set_index("item")
+    assert {"B3/p1", "B3/p3", "T_B2_B1"} <= set(rep.index) and "B3/p2" not in rep.index
+    d = res.distances[(res.distances.robot == "B3") & (res.distances.group == "all")]
+    assert list(d.pair) == ["p1-p3"] and abs(d.error.iloc[0]) < 1e-9
+
+
+def test_a_reference_without_G_gives_no_robot_to_robot_transform(tmp_path):
+    rng = np.random.default_rng(36)
+    bases, _ = truth_bases(rng)
+    tab = synthetic_table(bases, NOMINAL, rng, measured={"B1": ("p1", "p2")})
+    res = calibrate(tab, ["B1", "B2"], NOMINAL)
+    assert [f.name for f in res.frames if f.group == "all"] == ["T_B2_G"]
+    assert any("reference robot 'B1' has no {G}" in n for n in res.notes)
+    out = run(write_config(tmp_path / "c.yaml"), write_table(tmp_path / "m.csv", tab),
+              tmp_path / "out", tmp_path / "rep")                # every output still written
+    report = (tmp_path / "rep" / "report.md").read_text()
+    assert "## Notes" in report and "has no {G}" in report
+    assert (tmp_path / "rep" / "dualbase.rrd").stat().st_size > 0
+    assert set(pd.read_parquet(out.files["frames"]).name) == {"T_B2_G"}
+
+
+def test_a_point_missing_from_a_group_is_a_note():
+    rng = np.random.default_rng(37)
+    bases, _ = truth_bases(rng)
+    tab = synthetic_table(bases, NOMINAL, rng)
+    tab = tab[~((tab.robot == "B2") & (tab.point == "p3") & (tab.group == "B"))]
+    res = calibrate(tab, ["B1", "B2"], NOMINAL)
+    assert res.has_frame("B2", "G", "A") and not res.has_frame("B2", "G", "B")
+    assert any("point p3: no teach points in group 'B'" in n for n in res.notes)
+    assert "T_B2_G" not in set(res.repeatability.item) and "B2/p2" in set(res.repeatability.item)
+
+
+def test_a_robot_without_rows_is_an_input_error(tmp_path):
+    rng = np.random.default_rng(38)
+    bases, _ = truth_bases(rng)
+    tab = synthetic_table(bases, NOMINAL, rng, measured={"B2": ()})
+    with pytest.raises(InputError, match="robot 'B2' has no teach points"):
+        run(write_config(tmp_path / "c.yaml"), write_table(tmp_path / "m.csv", tab),
+            tmp_path / "out", tmp_path / "rep")
+
+
+@pytest.mark.parametrize("near, key", [("{p4: [1, 2, 3]}", "robots.0.near_mm.p4"),
+                                       ("{p1: [1, 2]}", "robots.0.near_mm.p1"),
+                                       ("{p1: [1, 2, .nan]}", "robots.0.near_mm")])
+def test_near_mm_errors_name_the_key(tmp_path, near, key):
+    text = f"robots: [{{name: a, near_mm: {near}}}]\ngeometry: {{z1_mm: 4, z2_mm: 1, x3_mm: 3}}\n"
+    with pytest.raises(InputError) as exc:
+        load_config(write_config(tmp_path / "c.yaml", text))
+    assert f"key '{key}" in str(exc.value)
+
+
+# ------------------------------------------------------------------ the thesis's protocol, CLI
+def test_shipped_pendant_example_is_what_the_script_writes_and_near_is_rough():
+    mod = load_example_script()
+    fresh = mod.make_pendant_measurements(np.random.default_rng(mod.SEED + 1))
+    shipped = pd.read_csv(EXAMPLE / "pendant_measurements.csv", dtype={"teach": str})
+    pd.testing.assert_frame_equal(shipped, fresh, check_dtype=False)
+    assert shipped[shipped.robot == "kuka"].x_mm.nunique() == 1       # one x on the pendant
+    cfg = load_config(EXAMPLE / "pendant.yaml")
+    kuka = next(r for r in cfg.robots if r.name == "kuka")
+    truth = mod.ground_truth_pendant()["kuka"]
+    for k, point in enumerate(POINTS):                    # "from CAD": 5–50 mm off the truth
+        off = np.linalg.norm(kuka.near()[point] - transform_points(truth, NOMINAL[k]))
+        assert 5 * MM < off < 50 * MM
+
+
+def test_cli_on_the_pendant_example(tmp_path):
+    out, rep = tmp_path / "out", tmp_path / "rep"
+    result = CliRunner().invoke(command, ["--config", str(EXAMPLE / "pendant.yaml"),
+                                          "--out", str(out), "--reports", str(rep)])
+    assert result.exit_code == 0, result.output + repr(result.exception)
+    assert "note: robot 'ur' measured only p1, p2" in result.output
+    assert result.output.count("near_mm picked the solution") == 3
+    report = (rep / "report.md").read_text()
+    assert "## Notes" in report and "mirror solution" in report
+    frames = pd.read_parquet(out / "frames.parquet")
+    assert not frames.name.str.contains("ur").any()
+    pts = pd.read_parquet(out / "points.parquet")
+    assert set(pts[pts.robot == "ur"].point) == {"p1", "p2"}
+    mod = load_example_script()
+    truth = mod.ground_truth_pendant()
+    for k, row in enumerate(pts[(pts.robot == "kuka") & (pts.group == "all")].itertuples()):
+        err = np.array([row.x_mm, row.y_mm, row.z_mm]) * MM - transform_points(truth["kuka"],
+                                                                            NOMINAL[k])
+        assert np.linalg.norm(err) < 1.0 * MM                # the right side, within the noise
+    row = frames[(frames.name == "T_kuka_abb") & (frames.group == "all")]
+    T = row[list(MATRIX_COLUMNS)].to_numpy(float).reshape(4, 4).copy()
+    T[:3, 3] *= MM
+    dp, da = repeatability(T, mod.ground_truth()["T_kuka_abb"])
+    # {G} angles good to ~0.1° (points ≥ 0.3 m apart, ~0.2 mm 1σ); × 1.6 m lever arm ≈ 3 mm
+    assert dp < 8.0 * MM and np.degrees(da) < 0.3
+    from rerun.chunk import RrdReader
+    paths = {c.entity_path for c in RrdReader(rep / "dualbase.rrd").stream()}
+    assert {"/unplaced/ur/calibration_points", "/world/kuka/G"} <= paths
+    assert "/unplaced/ur/G" not in paths
+
+
+# ------------------------------------------------------------------ published row-axes matrices
+@settings(max_examples=40, deadline=None)
+@given(seeds)
+def test_published_row_axes_round_trip(seed):
+    from pipeline.apps.dualbase.published import from_row_axes, to_row_axes
+    rng = np.random.default_rng(seed)
+    T = make_transform(random_rotation(rng), rng.normal(size=3))
+    norms = rng.uniform(0.2, 3.0, 3)
+    H = to_row_axes(T, norms)
+    got = from_row_axes(H)
+    np.testing.assert_allclose(got.T, T, atol=1e-12)
+    np.testing.assert_allclose(got.row_norms, norms, rtol=1e-12)
+    assert got.origin == "column" and got.skew < 1e-9
+    full = np.eye(4)                                       # fully transposed (row vectors)
+    full[:3, :3], full[3, :3] = T[:3, :3].T, T[:3, 3] / MM
+    np.testing.assert_allclose(from_row_axes(full).T, T, atol=1e-12)
+    assert from_row_axes(full).origin == "row"
+
+
+def test_published_matrix_of_the_thesis_construction_converts_to_ours():
+    """An independent writing of the thesis's eq 3.14 — axes as rows, Y normalised by
+    ‖p3 − p2‖ instead of ‖Z × (p3 − p2)‖, X = Y × Z, published to 4 decimals in mm — converts
+    to our T_B_G to the rounding, and its rows have the wrong length sin∠(Z, p3 − p2)."""
+    from pipeline.apps.dualbase.published import compare_published, from_row_axes
+    rng = np.random.default_rng(41)
+    bases, _ = truth_bases(rng)
+    p1, p2, p3 = transform_points(bases["B1"], NOMINAL)
+    Z = (p1 - p2) / np.linalg.norm(p1 - p2)
+    Y = np.cross(Z, p3 - p2) / np.linalg.norm(p3 - p2)      # the wrong normalisation
+    X = np.cross(Y, Z)
+    O = p2 + ((p3 - p2) @ Z) * Z
+    H = np.round(np.vstack([np.column_stack([np.vstack([X, Y, Z]), O / MM]), [0, 0, 0, 1]]), 4)
+    got = from_row_axes(H)
+    sin = 0.3 / np.hypot(0.3, 0.15)                        # |x3| / ‖p3 − p2‖ in {G}
+    np.testing.assert_allclose(got.row_norms, [sin, sin, 1.0], atol=1e-4)
+    dp, da = compare_published(bases["B1"], H)
+    assert dp < 1e-7 and da < 1e-4                         # the 4-decimal rounding
+    np.testing.assert_allclose(got.T, frame_G_in_base(np.array([p1, p2, p3]), NOMINAL), atol=1e-4)
+
+
+def test_published_matrix_errors():
+    from pipeline.apps.dualbase.published import from_row_axes
+    skewed = np.eye(4)
+    skewed[0, :3] = [1.0, 0.1, 0.0]                          # X 5.7° off perpendicular to Y
+    with pytest.raises(ValueError, match="perpendicular"):
+        from_row_axes(skewed)
+    with pytest.raises(ValueError, match="left-handed"):
+        from_row_axes(np.diag([1.0, 1.0, -1.0, 1.0]))
+    with pytest.raises(ValueError, match="row 2 is zero"):
+        from_row_axes(np.diag([1.0, 0.0, 1.0, 1.0]))
+
+
+def test_published_robot_to_robot_matrix_flips_the_yaw_deviation():
+    """[3.12] on row-axes matrices gives R_2ᵀR_1 (conjugated by S), not R_2R_1ᵀ: for bases
+    facing each other by a half-turn π + ε it reads π − ε, with its translation ~2ε‖O_1‖ off;
+    converting the two published H^G first gives ours exactly."""
+    from pipeline.apps.dualbase.published import (as_published_relative, published_relative,
+                                                  to_row_axes)
+    eps = np.deg2rad(0.6)
+    T_B2_B1 = make_transform(rodrigues([0, 0, 1], np.pi + eps), [3.124, -0.178, 0.145])
+    T_B1_G = make_transform(rodrigues([0, 0, 1], 0.3), [1.55, -0.09, -0.15])
+    T_B2_G = T_B2_B1 @ T_B1_G
+    norms = (0.89, 0.89, 1.0)
+    H = as_published_relative(T_B2_G, T_B1_G, norms)
+    yaw = np.arctan2(H[1, 0], H[0, 0])
+    assert wrap_angle(yaw - (np.pi - eps)) == pytest.approx(0.0, abs=1e-12)
+    off = np.linalg.norm(H[:3, 3] * MM - T_B2_B1[:3, 3])
+    assert off == pytest.approx(2 * np.sin(eps) * np.linalg.norm(T_B1_G[:2, 3]), rel=1e-9)
+    ours = published_relative(to_row_axes(T_B2_G, norms), to_row_axes(T_B1_G, norms))
+    np.testing.assert_allclose(ours, T_B2_B1, atol=1e-12)

@@ -10,6 +10,12 @@ calibration point, 14 teach points in two groups of 7 (A: 1–7, B: 8–14); wir
 noise, both rounded to 0.01 mm as a pendant and a sensor display show them; one gross error
 (robot kuka, point p2, teach 5: the cable snagged, +6.4 mm). Also writes ``tool_poses.csv``
 for the optional tool-centre-frame calibration.
+
+The second example, ``pendant_measurements.csv`` for ``pendant.yaml``, follows the thesis's
+own protocol: the same two bases, but kuka's teach points were taught on the pendant at one
+x (coplanar: its config gives ``near_mm``, rough CAD positions of the points, to pick the
+side), and a third robot, ``ur``, beside the plate, reached only p1 and p2 (its points, no
+{G}). Its seed is ``SEED + 1``.
 """
 from __future__ import annotations
 
@@ -60,6 +66,30 @@ def make_measurements(rng: np.random.Generator) -> pd.DataFrame:
     return out[["robot", "point", "teach", "group", "length_mm", "x_mm", "y_mm", "z_mm"]]
 
 
+def ground_truth_pendant() -> dict[str, np.ndarray]:
+    """True {G} in each base of the pendant example (metres): abb and kuka as in
+    :func:`ground_truth`, and ``ur`` beside the plate."""
+    truth = ground_truth()
+    T_ur_G = make_transform(rotation_zyx(np.deg2rad([-81.3, 0.05, 0.02])),
+                            np.array([912.6, 41.9, 18.3]) * MM)
+    return {"abb": truth["T_abb_G"], "kuka": truth["T_kuka_G"], "ur": T_ur_G}
+
+
+def make_pendant_measurements(rng: np.random.Generator) -> pd.DataFrame:
+    """The pendant example's table in millimetres: kuka's teach points share one x (as the
+    pendant shows it), ur measured only p1 and p2."""
+    nominal = nominal_points(*(GEOMETRY_MM[k] * MM for k in ("z1_mm", "z2_mm", "x3_mm")))
+    tab = synthetic_table(ground_truth_pendant(), nominal, rng, n_teach=14, groups=("A", "B"),
+                          length_noise=0.05 * MM, length_noise_per_m=0.1 * MM,
+                          position_noise=0.02 * MM, measured={"ur": ("p1", "p2")},
+                          flat={"kuka": "x"})
+    out = pd.DataFrame({"robot": tab["robot"], "point": tab["point"], "teach": tab["teach"],
+                        "group": tab["group"]})
+    for col in ("length", "x", "y", "z"):
+        out[f"{col}_mm"] = (tab[col] / MM).round(2)
+    return out[["robot", "point", "teach", "group", "length_mm", "x_mm", "y_mm", "z_mm"]]
+
+
 def make_tool_poses(rng: np.random.Generator, n_poses: int = 6) -> pd.DataFrame:
     """Pendant tool poses and FK flange poses (mm, ZYX Euler deg) for the tool-frame example."""
     truth = ground_truth()
@@ -85,7 +115,10 @@ def main() -> None:
     rng = np.random.default_rng(SEED)
     make_measurements(rng).to_csv(HERE / "measurements.csv", index=False)
     make_tool_poses(rng).to_csv(HERE / "tool_poses.csv", index=False)
-    print(f"wrote {HERE / 'measurements.csv'} and {HERE / 'tool_poses.csv'}")
+    make_pendant_measurements(np.random.default_rng(SEED + 1)).to_csv(
+        HERE / "pendant_measurements.csv", index=False)
+    print(f"wrote {HERE / 'measurements.csv'}, {HERE / 'tool_poses.csv'} and "
+          f"{HERE / 'pendant_measurements.csv'}")
 
 
 if __name__ == "__main__":

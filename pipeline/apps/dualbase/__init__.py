@@ -14,6 +14,11 @@ robot base {B_i}. From those:
    :mod:`.calibration` (the whole table);
 5. tool-centre frame [3.9, 3.10] from pendant and forward-kinematics poses — :mod:`.frames`.
 
+Coplanar teach points (pendant teach points sharing one x) are solved when a rough position of
+the point (``near_mm``) picks the side; a robot may measure only some points (its points, no
+{G}, a note). Published matrices with the axes as rows (the thesis's eq 3.14) convert to ours
+in :mod:`.published`.
+
 The maths (``multilateration``, ``frames``, ``calibration``, ``synthetic``) is numpy in, numpy
 out, metres and radians. The shell: ``config`` (dualbase.yaml), ``tables`` (the CSV inputs,
 millimetres and degrees converted at that boundary), ``results`` (output tables, Parquet),

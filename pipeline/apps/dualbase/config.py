@@ -3,8 +3,11 @@ strict pydantic models (a typo names the key) and :func:`load_config`. Millimetr
 file, metres from :meth:`FitConfig.settings` on."""
 from __future__ import annotations
 
+import math
 import typing
 from pathlib import Path
+
+import numpy as np
 
 from pydantic import Field, field_validator, model_validator
 
@@ -15,8 +18,26 @@ from pipeline.errors import InputError
 
 
 class RobotConfig(Strict):
+    """One robot. ``near_mm``: a rough position (e.g. from CAD) of some calibration points in
+    this robot's base, millimetres; it picks the side of coplanar or mirror-ambiguous teach
+    points (pendant teach points often share one coordinate), see docs/dualbase.md."""
+
     name: str = Field(min_length=1)
     description: str = ""
+    near_mm: dict[typing.Literal["p1", "p2", "p3"],
+                  typing.Annotated[list[float], Field(min_length=3, max_length=3)]] = {}
+
+    @field_validator("near_mm")
+    @classmethod
+    def _finite(cls, near):
+        for point, xyz in near.items():
+            if not all(math.isfinite(v) for v in xyz):
+                raise ValueError(f"near_mm.{point} must be three finite numbers (mm)")
+        return near
+
+    def near(self) -> dict[str, np.ndarray]:
+        """``near_mm`` in metres: point → (3,)."""
+        return {point: np.asarray(xyz, float) * MM for point, xyz in self.near_mm.items()}
 
 
 class GeometryConfig(Strict):

@@ -28,6 +28,8 @@ def plot_residuals(result: DualbaseResult, tables: dict[str, pd.DataFrame], path
         ticks, labels, start = [], [], 0
         for point in POINTS:
             r = res[(res["robot"] == robot) & (res["point"] == point)]
+            if r.empty:                      # a point this robot did not measure
+                continue
             x = start + np.arange(len(r))
             start += len(r) + 2
             y = r["residual_mm"].to_numpy()
@@ -68,8 +70,10 @@ def render_report(result: DualbaseResult, tables: dict[str, pd.DataFrame], input
     out = ["# Dual-robot base calibration\n",
            "Three-point wire-sensor measurement (METHOD.md §7). Units: mm, degrees. "
            f"`T_a_b` is the pose of frame b in frame a; the reference base is **{ref}**.\n",
-           "Inputs: " + ", ".join(f"`{k}` (sha256 {v[:12]})" for k, v in inputs.items()) + "\n",
-           "## Calibration points\n",
+           "Inputs: " + ", ".join(f"`{k}` (sha256 {v[:12]})" for k, v in inputs.items()) + "\n"]
+    if result.notes:
+        out += ["## Notes\n", *(f"- {n}" for n in result.notes), ""]
+    out += ["## Calibration points\n",
            "Multilateration per robot, point and group [3.13, 4.6]. 1σ from σ̂²(JᵀJ)⁻¹; rms over "
            "the used teach points; `n_gross` teach points flagged as gross errors "
            "(|residual| > threshold).\n",
@@ -80,6 +84,8 @@ def render_report(result: DualbaseResult, tables: dict[str, pd.DataFrame], input
     out.append(_table(gross[["robot", "point", "group", "teach", "residual_mm"]])
                if len(gross) else "None flagged.")
     out += ["", "## Frames\n"]
+    if not any(f.group == ALL for f in result.frames):
+        out.append("None: no robot measured all of p1, p2 and p3 (see the notes).\n")
     for f in (f for f in result.frames if f.group == ALL):
         a = np.rad2deg(euler_zyx(f.T[:3, :3]))
         out += [f"**{f.name}** — {f.child} in {f.parent}; ZYX Euler (α, β, γ) = "

@@ -61,8 +61,16 @@ def write_result_tables(tables: dict[str, pd.DataFrame], out_dir: Path,
                         inputs: dict[str, str]) -> dict[str, Path]:
     """Each table to ``out_dir/<name>.parquet`` (atomically) with the units, the inputs' sha256
     and the frame convention in the schema metadata; returns name → path."""
-    units = {"*_mm": "mm", "translations": "mm", "angles": "deg"}
     frames_doc = "T_a_b = pose of frame b in frame a (maps b-coordinates to a)"
-    return {name: write_parquet(df, Path(out_dir) / f"{name}.parquet", units=units, sources=inputs,
-                                frames=frames_doc)
+    return {name: write_parquet(df, Path(out_dir) / f"{name}.parquet", units=table_units(df),
+                                sources=inputs, frames=frames_doc)
             for name, df in tables.items()}
+
+
+def table_units(df: pd.DataFrame) -> dict[str, str]:
+    """Column → unit of an output table: ``*_mm`` mm, ``*_deg`` deg, and the translation
+    ``m03, m13, m23`` of a frames table in mm (its rotation part has no unit)."""
+    units = {c: "mm" for c in df.columns if str(c).endswith("_mm")}
+    units.update({c: "deg" for c in df.columns if str(c).endswith("_deg")})
+    units.update({c: "mm" for c in ("m03", "m13", "m23") if c in df.columns})
+    return units

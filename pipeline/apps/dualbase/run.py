@@ -54,7 +54,8 @@ def run(config_path: str | Path, table_path: str | Path | None = None,
     g = cfg.geometry
     try:
         result = calibrate(table, robots, nominal_points(g.z1_mm * MM, g.z2_mm * MM, g.x3_mm * MM),
-                           cfg.fit.settings(), cfg.groups)
+                           cfg.fit.settings(), cfg.groups,
+                           {r.name: r.near() for r in cfg.robots if r.near_mm})
     except DegenerateGeometry as exc:
         raise InputError(str(exc), file=table_path) from None
     inputs = {str(table_path): file_hash(table_path), str(config_path): file_hash(config_path)}
@@ -87,7 +88,7 @@ def summary_text(out: RunOutput) -> str:
     for p, s in zip(pts.itertuples(), std.itertuples()):
         lines.append(f"{p.robot:<10} {p.point:<5} {p.x_mm:10.3f} {p.y_mm:10.3f} {p.z_mm:10.3f} "
                      f"{p.rms_mm:7.3f} {p.n_used:6d} {s.n_gross:5d}")
-    for robot in res.robots[1:]:
+    for robot in (r for r in res.robots[1:] if res.has_frame(r, res.robots[0])):
         T = res.frame(robot, res.robots[0])
         a = np.rad2deg(euler_zyx(T[:3, :3]))
         t = T[:3, 3] / MM
@@ -100,6 +101,7 @@ def summary_text(out: RunOutput) -> str:
     for robot, tf in res.tool_frames.items():
         lines.append(f"T_E_T {robot}: residual rms {tf.position_rms / MM:.3f} mm, "
                      f"{np.rad2deg(tf.angle_rms):.4f} deg")
+    lines += [f"note: {n}" for n in res.notes]
     lines.append(f"wrote {len(out.files)} files: {out.files['report'].parent}/, "
                  f"{out.files['points'].parent}/")
     return "\n".join(lines)
