@@ -25,7 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.catalog import packaged
 from pipeline.geometry import fit_rigid_transform, transform_points
+from pipeline.identify import design as DES
 from pipeline.identify.least_squares import Measurements, fit_nominal_mean, identify, prepare, prior_sigmas
 from pipeline.identify.pso import identify_pso
 from pipeline.identify.sampling import spread_samples
@@ -36,7 +38,7 @@ from pipeline.io.models import load_model
 from pipeline.simulate import motions
 from pipeline.simulate.config import Random, Sphere, TrueRobot, load_simulation_config
 from pipeline.simulate.sessions import rng_for
-from pipeline.simulate.world import true_robot
+from pipeline.simulate.world import smooth_noise, true_robot
 
 MM = 1e3
 SIGMA = 3e-4                 # m, per coordinate (Table 3.1 "N")
@@ -98,7 +100,7 @@ class Setup:
 def load_setup() -> Setup:
     """The simulator's configuration through its own loader; the documented defaults if the
     file cannot be read (the source is reported)."""
-    path = ROOT / "configs" / "simulation.yaml"
+    path = packaged("simulation.yaml")
     try:
         cfg = load_simulation_config(path)
         return Setup(str(path.relative_to(ROOT)), cfg.seed, cfg.robot, np.asarray(cfg.tool.ball, float),
@@ -396,6 +398,103 @@ def setup_duration(res) -> str:
     return f"{res['long_session_s'] / LONG_FACTOR:.0f}"
 
 
+# ----------------------------------------------------------------------------- part 1b: design
+DESIGN_POINT = "P3"
+DESIGN_CANDIDATES = 4 * N_CONF        # the D-optimal choice of N_CONF among these
+DESIGN_STOP_S = 1.0                   # executable trajectory: stop at each configuration …
+DESIGN_SPEED = 0.2                    # … moves at this fraction of the maximum joint velocities
+DESIGN_RATE = 100.0
+
+
+def _ls_record(nominal, true, q, q_valid) -> dict:
+    r = identify(nominal, Measurements(q, socket=np.zeros(len(q), int)), point_sigma=SIGMA)
+    e = workspace_error(r.model, true, q_valid)
+    return {"mean": float(e.mean()), "max": float(e.max()), "rms_workspace": float(np.sqrt(np.mean(e ** 2))),
+            "crb_rms_workspace": expected_workspace_rms(true, q, list(r.identifiability.kept), q_valid, SIGMA),
+            "trusted": r.trusted, "coverage": joint_coverage(q, nominal.q_min, nominal.q_max)[0].tolist()}
+
+
+def part_design(nominal, setup: Setup, n_sets: int) -> dict:
+    """What designed configurations buy (``pipeline design``, pipeline.identify.design): per
+    set, the protocol's P3N (500 random configurations in the socket, same truth and noise
+    draws as part 1) against 500 D-optimal configurations chosen among 2000 random ones in the
+    socket (designed on the NOMINAL model's identification Jacobian: the truth is unknown
+    when designing). Two noise models: (a) the protocol's independent N(0, σ²) per
+    configuration; (b) real-like: the simulator's smooth socket play (σ, τ from
+    ``sphere``) along the executable trajectory (nearest neighbour + 2-opt order, septic moves
+    at 20 % of the maximum velocities, 1 s stops), one sample per stop, the same play process
+    for random and designed configurations."""
+    t0 = time.perf_counter()
+    q_valid = nominal.random_configurations(N_VALID, rng=rng_for(setup.seed, "accuracy_validation"))
+    centre = np.asarray(setup.sphere.points[DESIGN_POINT], float)
+    v = nominal.v_max
+    tau, play_sigma = setup.sphere.socket_play_time_constant_s, setup.sphere.socket_play_sigma
+    runs = []
+    for s in range(n_sets):
+        true = draw_truth(nominal, setup, rng_for(setup.seed, f"accuracy_truth_{s}"), keep_d5=True)
+        random_q = iid_socket_configurations(true, centre, N_CONF, rng_for(setup.seed, f"accuracy_iid_{s}_{DESIGN_POINT}"))
+        cand = iid_socket_configurations(true, centre, DESIGN_CANDIDATES,
+                                         rng_for(setup.seed, f"accuracy_design_candidates_{s}_{DESIGN_POINT}"))
+        td = time.perf_counter()
+        info = DES.information(nominal, Measurements(cand, socket=np.zeros(len(cand), int)))
+        des = DES.d_optimal(info, N_CONF)
+        t_design = time.perf_counter() - td
+        info_r = DES.information(nominal, Measurements(random_q, socket=np.zeros(N_CONF, int)))
+        sources = {"random": random_q, "designed": cand[des.index]}
+        noise_draw = rng_for(setup.seed, f"accuracy_noise_{s}_{DESIGN_POINT}").normal(0.0, SIGMA, (N_CONF, 3))
+        rec = {"set": s, "design_seconds": t_design, "log_det_designed": des.log_det,
+               "log_det_greedy": des.log_det_greedy, "exchanges": des.exchanges,
+               # the random set's log det on the candidates' column scale (comparable)
+               "log_det_random": float(np.linalg.slogdet(np.einsum("nrp,nrq->pq", info_r.blocks * info_r.scale / info.scale,
+                                                                   info_r.blocks * info_r.scale / info.scale))[1])}
+        for name, q in sources.items():
+            rec[f"{name}_iid"] = _ls_record(nominal, true, onto_socket(true, q, centre + noise_draw), q_valid)
+            order = DES.path_order(q[0], q, v)
+            qo = q[order]
+            traj = DES.trajectory(nominal, qo[0], qo, speed_fraction=DESIGN_SPEED, stop_s=DESIGN_STOP_S, rate=DESIGN_RATE)
+            K = len(traj.t)
+            play = smooth_noise(rng_for(setup.seed, f"accuracy_design_play_{s}"), K, 3, DESIGN_RATE, tau) * play_sigma
+            rec[f"{name}_play"] = _ls_record(nominal, true, onto_socket(true, qo, centre + play[traj.stop_index]), q_valid)
+            rec[f"{name}_play"]["trajectory_s"] = float(traj.t[-1])
+        runs.append(rec)
+        print(f"  design set {s + 1}/{n_sets} done ({time.perf_counter() - t0:.0f} s)", flush=True)
+    keys = ["random_iid", "designed_iid", "random_play", "designed_play"]
+    stats = {k: repetition_stats([r[k] for r in runs]) for k in keys}
+    crb = {k: float(np.sqrt(np.mean([r[k]["crb_rms_workspace"] ** 2 for r in runs]))) for k in keys}
+    obs = {k: float(np.sqrt(np.mean([r[k]["rms_workspace"] ** 2 for r in runs]))) for k in keys}
+    cov = {k: np.mean([r[k]["coverage"] for r in runs], axis=0).tolist() for k in ("random_iid", "designed_iid")}
+    target = TARGETS[DESIGN_POINT + "N"]
+    return {"point": DESIGN_POINT, "candidates": DESIGN_CANDIDATES, "configurations": N_CONF, "sets": n_sets,
+            "stop_s": DESIGN_STOP_S, "speed_fraction": DESIGN_SPEED, "play_sigma_m": play_sigma, "play_tau_s": tau,
+            "stats_m": stats, "observed_rms_m": obs, "crb_rms_m": crb, "coverage_mean": cov, "runs": runs,
+            "target_m": target, "met": bool(stats["designed_iid"]["mean_of_mean"] <= target),
+            "seconds": time.perf_counter() - t0}
+
+
+def print_design(d: dict):
+    print(f"\nDesigned vs random configurations, {d['point']}N ({d['sets']} sets × {d['configurations']} "
+          f"configurations; designed = D-optimal of {d['candidates']} random ones in the socket, on the nominal "
+          f"Jacobian; mm)")
+    labels = {"random_iid": "random, independent noise (= the protocol's P3N)",
+              "designed_iid": "designed, independent noise",
+              "random_play": f"random, socket play along the trajectory (σ {d['play_sigma_m'] * MM:.1f} mm, "
+                             f"τ {d['play_tau_s']:.1f} s, {d['stop_s']:.0f}-s stops)",
+              "designed_play": "designed, socket play along the trajectory"}
+    rows = []
+    for k, what in labels.items():
+        s = d["stats_m"][k]
+        rows.append({"configurations": what,
+                     "mean ē (mean/std/max)": f"{mm(s['mean_of_mean'])} / {mm(s['std_of_mean'])} / {mm(s['max_of_mean'])}",
+                     "max e (mean/max)": f"{mm(s['mean_of_max'])} / {mm(s['max_of_max'])}",
+                     "RMS observed / CRB": f"{mm(d['observed_rms_m'][k])} / {mm(d['crb_rms_m'][k])}"})
+    print_table(rows, list(rows[0]))
+    ld = np.mean([r["log_det_designed"] - r["log_det_random"] for r in d["runs"]])
+    print(f"log det designed − random (mean over sets): {ld:.2f}; target designed P3N mean ≤ "
+          f"{d['target_m'] * MM:.2f} mm: {'met' if d['met'] else 'NOT met'}; coverage q1..q7 random "
+          + " ".join(f"{x:.2f}" for x in d["coverage_mean"]["random_iid"]) + ", designed "
+          + " ".join(f"{x:.2f}" for x in d["coverage_mean"]["designed_iid"]))
+
+
 # ----------------------------------------------------------------------------- part 2
 def part2(setup: Setup, n_mc: int):
     """Open-loop mocap identification vs the Cramér–Rao bound."""
@@ -509,12 +608,22 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smoke run: 1 motion set, fewer Monte Carlo draws")
     ap.add_argument("--no-pso", action="store_true", help="skip the PSO baseline")
+    ap.add_argument("--design-only", action="store_true",
+                    help="only the designed-vs-random part (writes accuracy_design.json)")
     args = ap.parse_args(argv)
     n_sets = 1 if args.quick else N_SETS
     n_mc = 100 if args.quick else N_MC
     t0 = time.perf_counter()
     setup = load_setup()
     nominal = load_model(setup.robot).with_tool_points(setup.ball[None])
+    if args.design_only:
+        with single_core():
+            des = part_design(nominal, setup, n_sets)
+        print_design(des)
+        write_json("accuracy_design", {"quick": args.quick, "config": setup.source, "seed": setup.seed,
+                                       "provenance": provenance(), "design": des,
+                                       "seconds": time.perf_counter() - t0})
+        return
     print(f"accuracy benchmark: config {setup.source}, seed {setup.seed}; sockets "
           + ", ".join(f"{p} {list(setup.sphere.points[p])}" for p in POINTS))
     print("scale: " + SCALE_NOTE)
@@ -523,6 +632,8 @@ def main(argv=None):
     with single_core():
         p1 = part1(nominal, setup, n_sets, do_pso=not args.no_pso)
         print_part1(p1, n_sets)
+        des = part_design(nominal, setup, n_sets)
+        print_design(des)
         crb = part2(setup, n_mc)
         print_part2(crb)
     seconds = time.perf_counter() - t0
@@ -549,7 +660,7 @@ def main(argv=None):
         "thesis_table_3_1_mm": THESIS, "targets_m": TARGETS,
         "stats_m": p1["stats"], "targets_met": met, "coverage_mean": p1["coverage_mean"],
         "closed_chain_vs_crb": p1.get("crb_closed_chain"),
-        "runs": p1["runs"], "crb": crb, "seconds": seconds,
+        "runs": p1["runs"], "crb": crb, "design": des, "seconds": seconds,
         "all_targets_met": bool(all(v["met"] for v in met.values()) and crb["met"]),
     })
 
