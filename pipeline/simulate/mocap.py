@@ -64,6 +64,23 @@ def spans_mask(n_frames: int, n_markers: int, spans) -> np.ndarray:
     return (np.cumsum(diff[:, :-1], axis=1) > 0).T
 
 
+def block_spans(n_frames: int, n_markers: int, rate_per_s: float, markers_per_event: int, mean_s: float,
+                fps: float, rng: np.random.Generator) -> list[tuple[int, int, int]]:
+    """Simultaneous occlusions ``(marker, start, end)``: Poisson(rate · duration) events, each
+    hiding ``markers_per_event`` distinct markers (drawn at random) from one uniform start for
+    one exponential length of mean ``mean_s`` (at least one frame). Draws nothing when
+    ``rate_per_s`` is 0 (the random stream of the other artefacts is then unchanged)."""
+    if rate_per_s <= 0:
+        return []
+    out = []
+    for _ in range(rng.poisson(rate_per_s * n_frames / fps)):
+        s = int(rng.integers(0, n_frames))
+        e = min(n_frames, s + max(1, int(round(rng.exponential(mean_s * fps)))))
+        for m in rng.choice(n_markers, min(markers_per_event, n_markers), replace=False):
+            out.append((int(m), s, e))
+    return out
+
+
 def _swap_events(body: RigidBody, n_frames: int, cfg: Mocap, fps: float, rng) -> list[Event]:
     k = len(body.marker_names)
     out = []
@@ -76,9 +93,11 @@ def _swap_events(body: RigidBody, n_frames: int, cfg: Mocap, fps: float, rng) ->
 
 
 def simulate_take(bodies: list[RigidBody], true_world: list[np.ndarray], occlusion_rates: list[float],
-                  cfg: Mocap, rng: np.random.Generator, stray_centre: np.ndarray):
+                  cfg: Mocap, rng: np.random.Generator, stray_centre: np.ndarray, blocks=None):
     """Measured take of ``bodies`` whose true marker positions are ``true_world[i]``
-    ``(F, k_i, 3)`` (metres, world). Returns ``(rigid_bodies, markers, events)`` ready for
+    ``(F, k_i, 3)`` (metres, world). ``blocks``: per body, extra occlusion spans
+    ``(marker, start, end)`` (:func:`block_spans`; events of kind ``occlusion``). Returns
+    ``(rigid_bodies, markers, events)`` ready for
     :func:`pipeline.io.motive_writer.write_motive_csv`."""
     fps = cfg.rate
     F = len(true_world[0])
@@ -94,11 +113,13 @@ def simulate_take(bodies: list[RigidBody], true_world: list[np.ndarray], occlusi
         events.append(Event(kind, source, s, e, name))
         next_unlabeled[0] += 1
 
-    for body, true, rate in zip(bodies, true_world, occlusion_rates):
+    blocks = blocks if blocks is not None else [[] for _ in bodies]
+    for body, true, rate, block in zip(bodies, true_world, occlusion_rates, blocks):
         k = len(body.marker_names)
         measured = true + rng.normal(0.0, cfg.noise_sigma, true.shape)
         gaps = gap_spans(F, k, rate, cfg.occlusion.mean_duration_s, fps, rng)
-        hidden = spans_mask(F, k, gaps)
+        hidden = spans_mask(F, k, gaps + list(block))
+        events += [Event("occlusion", body.marker_names[m], s, e) for m, s, e in block]
         # Motive's solve: batched Kabsch of the layout to the visible markers (measured ≈ R layout + t)
         R, t, valid = fit_rigid_transforms(body.layout, measured, ~hidden)
         expected = np.einsum("fij,kj->fki", R, body.layout) + t[:, None]

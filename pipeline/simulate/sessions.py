@@ -25,6 +25,7 @@ from pipeline.geometry import transform_points
 from pipeline.io.joint_log_writer import write_joint_csv, write_joint_rosbag
 from pipeline.io.motive_writer import TakeInfo, write_motive_csv
 from pipeline.kinematics import RobotModel, tool_points
+from pipeline.kinematics.gravity import commanded_joints
 from pipeline.io.models import load_model, write_model_yaml
 from pipeline.simulate import clocks, mocap, motions, truth
 from pipeline.simulate.config import SimulationConfig
@@ -142,9 +143,12 @@ def simulate_mocap_session(cfg: SimulationConfig, raw: Path, spec: SessionSpec, 
     tool_base = tool_points(world.true.replace(T_world_base=np.eye(4)), q_m, world.tool_markers_true)
     tool_world = transform_points(T_world_base[:, None], tool_base)
     base_world = transform_points(T_world_base[:, None], world.base_markers[None])
+    occ = cfg.mocap.occlusion
+    blocks = mocap.block_spans(n_frames, len(world.base_body.marker_names), occ.base_block_rate,
+                               occ.base_block_markers, occ.base_block_duration_s, rate, rng)
     rbs, markers, events = mocap.simulate_take(
         [world.base_body, world.tool_body], [base_world, tool_world],
-        [cfg.mocap.occlusion.base_rate, cfg.mocap.occlusion.tool_rate], cfg.mocap, rng, T0[:3, 3])
+        [occ.base_rate, occ.tool_rate], cfg.mocap, rng, T0[:3, 3], blocks=[blocks, []])
     start = datetime.fromisoformat(cfg.mocap.capture_start) + timedelta(minutes=7 * index)
     info = TakeInfo(take_name=f"Take {start:%Y-%m-%d %I.%M.%S %p}", capture_start=start,
                     capture_start_frame=int(rng.integers(10_000, 900_000)), frame_rate=rate,
@@ -156,11 +160,12 @@ def simulate_mocap_session(cfg: SimulationConfig, raw: Path, spec: SessionSpec, 
     lead = rng.uniform(*cfg.robot_log.start_lead_s)
     t_r = clocks.robot_sample_times(clock, -lead, t_m[-1] + lead, cfg.robot_log.rate)
     q_r = motions.evaluate(plan, clock.to_mocap(t_r))
-    joints, log_facts = write_robot_log(folder, cfg, world.nominal, t_r, q_r, rng)
+    joints, log_facts = write_robot_log(folder, cfg, world.nominal, t_r, commanded_joints(world.true, q_r), rng)
     sdir = raw / truth.TRUTH_DIR / "sessions"
     truth.write_parquet(sdir / f"{spec.name}_base_pose.parquet",
                         truth.base_pose_frame(frames, t_m, T_world_base, q_m, world.nominal.joint_names),
-                        {"t_mocap": "s", "x": "m", "y": "m", "z": "m", "joint*": "rad"})
+                        {"t_mocap": "s", "q[xyzw]": "1", "x": "m", "y": "m", "z": "m",
+                         **{n: "m" if p else "rad" for n, p in zip(world.nominal.joint_names, world.nominal.prismatic)}})
     ev = pd.DataFrame([e.__dict__ for e in events], columns=["kind", "marker", "frame_start", "frame_end", "other"])
     truth.write_parquet(sdir / f"{spec.name}_events.parquet", ev.astype({"frame_start": int, "frame_end": int}),
                         {"frame_start": "frame", "frame_end": "frame (exclusive)"})
@@ -213,7 +218,7 @@ def simulate_sphere_sessions(cfg: SimulationConfig, raw: Path, specs: list[Sessi
         lead = rng.uniform(*cfg.robot_log.start_lead_s)
         t_r = clocks.robot_sample_times(clock, -lead, t[-1] + lead, cfg.robot_log.rate)
         q_r = motions.resample_self_motion(model, t, q[b], target[b], clock.to_mocap(t_r))
-        joints, log_facts = write_robot_log(folder, cfg, world.nominal, t_r, q_r, rng)
+        joints, log_facts = write_robot_log(folder, cfg, world.nominal, t_r, commanded_joints(world.true, q_r), rng)
         truth.write_yaml(raw / truth.TRUTH_DIR / "sessions" / f"{spec.name}.yaml", {
             "name": spec.name, "kind": "sphere", "point": spec.point, "repetition": spec.repetition,
             "clock": _clock_truth(clock), "duration_s": float(t[-1]), **log_facts,
@@ -314,7 +319,8 @@ def simulate_all(cfg: SimulationConfig, raw: str | Path,
 def default_pipeline_config(cfg: SimulationConfig) -> dict:
     """The default ``configs/pipeline.yaml`` for the simulated sessions (DESIGN.md §5): P1…
     (closed chain per socket), Pall (all sockets + the known socket distances), RSA (mocap),
-    GEO (geometric), validated on RSA and the grid."""
+    GEO (geometric), validated on RSA, the grid and the full sphere data set Pall (the thesis's
+    Table 4.4 layout: every model on every socket)."""
     world_sockets = {k: np.asarray(v, float) for k, v in cfg.sphere.points.items()}
     reps = range(1, cfg.sphere.repetitions + 1)
     datasets = {p: {"method": "closed_chain", "sessions": [f"sph_{p}_r{r}" for r in reps],
@@ -327,7 +333,7 @@ def default_pipeline_config(cfg: SimulationConfig) -> dict:
                         "repeat_by": "repetition", "distances": distances}
     datasets["RSA"] = {"method": "mocap", "sessions": ["rsa"]}
     datasets["GEO"] = {"method": "geometric", "sessions": ["circles"]}
-    data = {"robot": cfg.robot, "datasets": datasets, "validation": ["RSA", "grid"]}
+    data = {"robot": cfg.robot, "datasets": datasets, "validation": ["RSA", "grid", "Pall"]}
     PipelineFile.model_validate(data)
     return data
 

@@ -20,8 +20,12 @@ Frame names follow DESIGN.md §3: ``T_base_world`` maps world points to base coo
 - :func:`apply_correction` — the joint-1 correction [3.4–3.5]: compose a given
   ``T_base'_base`` (from :func:`pipeline.identify.geometric.base_correction`).
 - :func:`auxiliary_base_in_body` / :func:`auxiliary_frames` — the fallback [3.6–3.8] from
-  the base rigid body F_A and the joint-1/2 axes.
-- :func:`to_base` — points mapped with their own sample's transform [3.2].
+  the base rigid body F_A and the joint-1/2 axes; :func:`learn_body_in_base` — ``T_A_base``
+  from the samples whose plate frame is complete instead of from the axes. :func:`base_frames`
+  uses the auxiliary frame (``body=``) for every sample where not all of M1–M6 are seen.
+- :func:`to_base` — points mapped with their own sample's transform [3.2];
+  :func:`tool_orientations` — the tool body's orientation likewise (``R_base_world ·
+  R_world_tool``), :func:`average_orientations` — its mean per static window.
 - :func:`smooth_frames` — optional zero-phase low-pass of the frames over time (the sway is
   slow next to the 240 Hz marker noise).
 """
@@ -39,7 +43,8 @@ from pipeline.stages.clean import lowpass
 
 __all__ = ["PLANE_MARKERS", "HOLE_MARKERS", "BASE_MARKERS", "BaseFrames", "base_frames", "plate_frames",
            "rigid_frames", "learn_layout", "apply_correction", "auxiliary_base_in_body",
-           "auxiliary_frames", "body_poses", "to_base", "smooth_frames", "frame_errors"]
+           "auxiliary_frames", "learn_body_in_base", "body_poses", "to_base", "smooth_frames", "frame_errors",
+           "tool_orientations", "average_orientations"]
 
 PLANE_MARKERS = ("M1", "M2", "M5", "M6")
 HOLE_MARKERS = ("M3", "M4")
@@ -51,7 +56,8 @@ Z_UP = np.array([0.0, 0.0, 1.0])
 class BaseFrames:
     """Base frames of a take: ``T_base_world`` ``(N, 4, 4)`` (NaN where undefined), the
     ``method`` per sample of the plate step (``plate``, ``plate3`` = plane through three
-    markers, ``rigid`` = rigid-layout fallback, ``none``), ``plane_rms`` (m, plate samples),
+    markers, ``rigid`` = rigid-layout fallback, ``none``; ``auxiliary`` = the base rigid body
+    [3.6] where not all six markers were seen), ``plane_rms`` (m, plate samples),
     ``counts`` of the methods (plus ``refined``/``smoothed`` sample counts from
     :func:`base_frames`) and the learned marker ``layout`` in the base frame."""
 
@@ -159,7 +165,8 @@ def plate_frames(markers: Mapping[str, np.ndarray], b: float = 0.0, up: np.ndarr
 
 def base_frames(markers: Mapping[str, np.ndarray], b: float = 0.0, up: np.ndarray = Z_UP, *,
                 rate: float | None = None, refine: str = "rigid", smooth_hz: float | None = 4.0,
-                fallback: str = "rigid") -> BaseFrames:
+                fallback: str = "rigid", body: np.ndarray | None = None,
+                body_in_base: np.ndarray | None = None) -> BaseFrames:
     """The base stage's frames: :func:`plate_frames` [3.1–3.3], then optionally
 
     - ``refine="rigid"`` (default): every sample re-solved by :func:`rigid_frames` with the
@@ -170,6 +177,14 @@ def base_frames(markers: Mapping[str, np.ndarray], b: float = 0.0, up: np.ndarra
       low-pass over time — the platform sways slowly (suspension resonance of a few Hz), the
       marker noise is white up to the frame rate. ``None`` switches it off.
 
+    - ``body`` ``(N, 4, 4)``: ``T_world_A``, the pose of the base rigid body F_A per sample
+      (Motive's solve of the plate markers, :func:`body_poses`; NaN = untracked): every
+      sample where not all of M1–M6 are seen gets the auxiliary frame [3.6]
+      ``^0T_W = (^AT_0)^{-1} · ^AT_W`` instead (``method`` ``auxiliary``, counted), with
+      ``^AT_0`` = ``body_in_base`` (e.g. from the joint axes, :func:`auxiliary_base_in_body`
+      [3.7–3.8]) or learned from the complete samples (:func:`learn_body_in_base`).
+      Samples the body does not track keep the marker frame.
+
     On the simulated sessions (0.1 mm marker noise, 240 Hz) refine + 4 Hz gives ≈ 0.012 mm /
     0.003° RMS (≤ 0.04 mm / 0.01° on every sample) against ≈ 0.12 mm / 0.03° RMS for
     [3.1–3.3] alone (``benchmarks/base_frames.py``).
@@ -179,17 +194,31 @@ def base_frames(markers: Mapping[str, np.ndarray], b: float = 0.0, up: np.ndarra
     frames = plate_frames(markers, b, up, fallback)
     T = frames.T_base_world
     counts = dict(frames.counts)
+    method = frames.method
+    allm = _stack(markers, BASE_MARKERS)
     if refine == "rigid" and frames.layout is not None:
-        Tr = rigid_frames(frames.layout, _stack(markers, BASE_MARKERS))
+        Tr = rigid_frames(frames.layout, allm)
         got = np.isfinite(Tr).all(axis=(1, 2))
         T = np.where(got[:, None, None], Tr, T)
         counts["refined"] = int(got.sum())
+    if body is not None:
+        body = np.asarray(body, float)
+        if body.shape != T.shape:
+            raise ValueError(f"base_frames: body poses {body.shape} do not match the {len(T)} samples")
+        full = np.isfinite(allm).all(axis=(1, 2)) & np.isfinite(T).all(axis=(1, 2))
+        T_A_base = learn_body_in_base(T[full], body[full]) if body_in_base is None else np.asarray(body_in_base, float)
+        aux = ~full & np.isfinite(body).all(axis=(1, 2))
+        if aux.any() and np.isfinite(T_A_base).all():
+            T = T.copy()
+            T[aux] = auxiliary_frames(body[aux], T_A_base)
+            method = np.where(aux, "auxiliary", method)
+        counts["auxiliary"] = int((method == "auxiliary").sum())
     if smooth_hz:
         if rate is None:
             raise ValueError("base_frames: smooth_hz needs the frame rate")
         T = smooth_frames(T, rate, smooth_hz)
         counts["smoothed"] = int(np.isfinite(T).all(axis=(1, 2)).sum())
-    return BaseFrames(T, frames.method, frames.plane_rms, counts, frames.layout)
+    return BaseFrames(T, method, frames.plane_rms, counts, frames.layout)
 
 
 # --------------------------------------------------------------------------- [3.4–3.5]
@@ -242,6 +271,66 @@ def auxiliary_frames(T_world_A: np.ndarray, T_A_base: np.ndarray) -> np.ndarray:
     T = invert_transform(np.asarray(T_A_base, float)) @ _invert(np.asarray(T_world_A, float))
     T[~np.isfinite(T).all(axis=(1, 2))] = np.nan
     return T
+
+
+def learn_body_in_base(T_base_world: np.ndarray, T_world_A: np.ndarray) -> np.ndarray:
+    """``T_A_base`` (= ``[^AR_0 ^Ap_0; 0 1]`` of [3.6]) learned from samples that have both a
+    marker base frame ``T_base_world`` and a body pose ``T_world_A`` (each ``(N, 4, 4)``): per
+    sample ``(T_base_world · T_world_A)^{-1}``, averaged — the rotations by their chordal mean
+    (:meth:`scipy.spatial.transform.Rotation.mean`), the translations by the median. The
+    plate and the body are one rigid object, so this is a constant; it replaces the joint-axis
+    construction [3.7–3.8] when the take has complete plate samples. All NaN when no sample
+    has both."""
+    E = np.asarray(T_base_world, float) @ np.asarray(T_world_A, float)
+    E = E[np.isfinite(E).all(axis=(1, 2))]
+    if not len(E):
+        return np.full((4, 4), np.nan)
+    inv = invert_transform(E)
+    return make_transform(Rotation.from_matrix(inv[:, :3, :3]).mean().as_matrix(), np.median(inv[:, :3, 3], axis=0))
+
+
+def tool_orientations(T_base_world: np.ndarray, quat_world_tool: np.ndarray) -> np.ndarray:
+    """``(N, 4)`` quaternions (x, y, z, w) of the tool rigid body in the robot base per sample,
+    ``R_base_tool = R_base_world · R_world_tool`` — the orientation counterpart of
+    :func:`to_base` (each sample with its own base frame, [3.2]); NaN where either is
+    undefined."""
+    T = np.asarray(T_base_world, float)
+    qw = np.asarray(quat_world_tool, float)
+    out = np.full((len(T), 4), np.nan)
+    ok = np.isfinite(T[:, :3, :3]).all(axis=(1, 2)) & np.isfinite(qw).all(axis=1) & (np.linalg.norm(qw, axis=1) > 0)
+    if ok.any():
+        out[ok] = Rotation.from_matrix(T[ok, :3, :3] @ quat_to_matrix(qw[ok])).as_quat()
+    return out
+
+
+def average_orientations(t: np.ndarray, windows, quat_xyzw: np.ndarray, trim: float = 0.1
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Mean orientation per static window: ``(W, 4)`` quaternions (x, y, z, w) — the chordal
+    L2 mean of the window's rotations (:meth:`scipy.spatial.transform.Rotation.mean`, the
+    rotation closest to the arithmetic mean of the matrices; sign-free, unlike averaging
+    quaternion components) — and ``(W,)`` the RMS angle (rad) of the samples from it. The
+    samples are those :func:`pipeline.stages.clean.average_windows` averages (``trim`` s left
+    out at both ends, else the middle sample); NaN rows are left out, a window without any
+    orientation is NaN."""
+    t = np.asarray(t, float)
+    quat = np.asarray(quat_xyzw, float)
+    mean = np.full((len(windows), 4), np.nan)
+    spread = np.full(len(windows), np.nan)
+    for k, w in enumerate(windows):                 # loop over windows (tens), not samples
+        seg_t = t[w.start_index:w.end_index]
+        use = (seg_t >= seg_t[0] + trim) & (seg_t <= seg_t[-1] - trim)
+        if not use.any():
+            use = np.zeros(len(seg_t), bool)
+            use[len(seg_t) // 2] = True
+        seg = quat[w.start_index:w.end_index][use]
+        seg = seg[np.isfinite(seg).all(axis=1) & (np.linalg.norm(np.nan_to_num(seg), axis=1) > 0)]
+        if not len(seg):
+            continue
+        rots = Rotation.from_quat(seg)
+        m = rots.mean()
+        mean[k] = m.as_quat()
+        spread[k] = np.sqrt(np.mean((rots * m.inv()).magnitude() ** 2))
+    return mean, spread
 
 
 def body_poses(quat_xyzw: np.ndarray, position: np.ndarray) -> np.ndarray:
