@@ -30,4 +30,4 @@ datasets:
   GEO:
     method: geometric
     sessions: [circles]
-validation: [RSA, grid]
+validation: [RSA, grid, Pall]

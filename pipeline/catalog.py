@@ -1,23 +1,91 @@
-"""The only place that knows where things live: configs/, raw/, processed/, reports/.
+"""The only place that knows where things live: the project folder (``configs/``, ``raw/``,
+``processed/``, ``reports/``) and the defaults shipped with the package.
 
-Paths are relative to the working directory when it holds a ``configs/`` folder (a checkout),
-else to the repository the package was installed from.
+**The project folder** is, in this order: the folder given by ``pipeline --project DIR`` (which
+sets the environment variable ``PIPELINE_PROJECT``, so worker processes see it too); else the
+nearest of the working directory and its parents that holds a ``configs/`` folder or a
+``pipeline.yaml`` file (a checkout, or a lab's project made by ``pipeline init``); else the
+working directory itself.
+
+**Package data** (``pipeline/data/``, read through :mod:`importlib.resources`, the single copy
+of each default): the robot configs (``robots/*.yaml``), the simulator config
+(``simulation.yaml``), the plan files (``plans/*.yaml``) and the skeleton of a new project
+(``project/``). A robot name, the simulation config and a plan name resolve in the project's
+``configs/`` first, then in the package data, so a project can shadow any default by a file of
+the same name.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import os
+from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 from pipeline.errors import InputError
 
-PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+PROJECT_ENV = "PIPELINE_PROJECT"     # set by ``pipeline --project DIR``
+
+
+def package_data() -> Path:
+    """The folder of the shipped defaults (``pipeline/data/`` of the installed package)."""
+    root = resources.files("pipeline") / "data"
+    if not isinstance(root, Path):      # a zipped install: the defaults need real files
+        raise InputError("the package data is not on the file system",
+                         file=str(root), expected="pipeline installed as files (pip install), not zipped")
+    return root
+
+
+def packaged(*parts: str) -> Path:
+    """A path inside the package data, e.g. ``packaged("robots", "panda.yaml")``."""
+    return package_data().joinpath(*parts)
+
+
+def is_project(folder: str | Path) -> bool:
+    """Whether ``folder`` is a project folder: it holds ``configs/`` or a ``pipeline.yaml``."""
+    folder = Path(folder)
+    return (folder / "configs").is_dir() or (folder / "pipeline.yaml").is_file()
+
+
+def find_project(start: str | Path | None = None) -> Path | None:
+    """The nearest of ``start`` (default: the working directory) and its parents that is a
+    project folder (:func:`is_project`), or ``None``."""
+    here = Path(start if start is not None else Path.cwd()).resolve()
+    for folder in (here, *here.parents):
+        if is_project(folder):
+            return folder
+    return None
+
+
+def use_project(folder: str | Path) -> Path:
+    """Make ``folder`` the project of this process and of the processes it starts (what
+    ``pipeline --project DIR`` does). Returns its absolute path."""
+    folder = Path(folder).expanduser().resolve()
+    if not folder.is_dir():
+        raise InputError("project folder not found", file=folder,
+                         expected="an existing folder (make one with `pipeline init DIR`)")
+    os.environ[PROJECT_ENV] = str(folder)
+    return folder
 
 
 def project_root() -> Path:
-    """The project folder: the working directory when it holds a ``configs/`` folder (a
-    checkout or a lab's project), else the folder the package was installed from."""
-    cwd = Path.cwd()
-    return cwd if (cwd / "configs").is_dir() else PACKAGE_ROOT
+    """The project folder (module docstring): ``--project`` / ``$PIPELINE_PROJECT``, else the
+    nearest project folder at or above the working directory, else the working directory."""
+    given = os.environ.get(PROJECT_ENV)
+    if given:
+        folder = Path(given).expanduser()
+        if not folder.is_dir():
+            raise InputError("project folder not found", file=folder,
+                             key=f"${PROJECT_ENV}", expected="an existing folder")
+        return folder.resolve()
+    return find_project() or Path.cwd()
+
+
+def _stem_paths(folders: list[Path], pattern: str = "*.yaml") -> dict[str, Path]:
+    """``{stem: path}`` of the files in ``folders``; an earlier folder shadows a later one."""
+    out: dict[str, Path] = {}
+    for folder in reversed(folders):
+        out.update({p.stem: p for p in sorted(folder.glob(pattern))})
+    return dict(sorted(out.items()))
 
 
 @dataclass(frozen=True)
@@ -28,37 +96,68 @@ class Catalog:
     processed: Path
     reports: Path
     config: Path
-    root: Path = PACKAGE_ROOT        # the project folder: configs/ (robots, simulation) live there
+    root: Path = field(default_factory=project_root)   # the project folder (its configs/)
 
     @classmethod
     def default(cls, raw=None, processed=None, reports=None, config=None) -> "Catalog":
+        """The project's folders (``project_root()``), each overridable."""
         root = project_root()
         return cls(Path(raw or root / "raw"), Path(processed or root / "processed"),
-                   Path(reports or root / "reports"), Path(config or root / "configs" / "pipeline.yaml"), root)
+                   Path(reports or root / "reports"), Path(config or default_pipeline_config(root)), root)
 
     # configs -------------------------------------------------------------------------
     def configs_dir(self) -> Path:
         return self.root / "configs"
 
     def robots_dir(self) -> Path:
+        """The project's own robot configs (they shadow the packaged ones of the same name)."""
         return self.configs_dir() / "robots"
 
+    def robot_dirs(self) -> list[Path]:
+        """Where robot names resolve, in order: the project's ``configs/robots/``, the package's."""
+        dirs = [self.robots_dir(), packaged("robots")]
+        return dirs if dirs[0].resolve() != dirs[1].resolve() else dirs[1:]
+
     def robot_configs(self) -> list[Path]:
-        return sorted(self.robots_dir().glob("*.yaml"))
+        """Every robot config by name: the project's and the packaged ones it does not shadow."""
+        return list(_stem_paths(self.robot_dirs()).values())
 
     def robot_config(self, name_or_path: str | Path) -> Path:
-        """A robot name in ``configs/robots/`` or a path to a robot YAML / model.yaml."""
+        """A robot name (the project's ``configs/robots/<name>.yaml``, else the packaged one)
+        or a path to a robot YAML / model.yaml."""
         p = Path(name_or_path)
         if p.suffix in (".yaml", ".yml") or p.exists():
             if not p.exists():
                 raise InputError("robot file not found", file=p)
             return p
-        cand = self.robots_dir() / f"{name_or_path}.yaml"
-        if not cand.exists():
-            known = ", ".join(x.stem for x in self.robot_configs()) or "none"
-            raise InputError(f"unknown robot '{name_or_path}'", file=self.robots_dir(),
-                             expected=f"one of: {known}, or a path to a robot YAML")
-        return cand
+        for folder in self.robot_dirs():
+            cand = folder / f"{name_or_path}.yaml"
+            if cand.exists():
+                return cand
+        known = ", ".join(x.stem for x in self.robot_configs()) or "none"
+        raise InputError(f"unknown robot '{name_or_path}'", file=self.robots_dir(),
+                         expected=f"one of: {known} (the project's configs/robots/ or the packaged "
+                                  "robots), or a path to a robot YAML")
+
+    def simulation_config(self) -> Path:
+        """The simulator config: the project's ``configs/simulation.yaml``, else the packaged one."""
+        own = self.configs_dir() / "simulation.yaml"
+        return own if own.is_file() else packaged("simulation.yaml")
+
+    def plan_file(self, name_or_path: str | Path) -> Path:
+        """A plan file: an existing path, else a name (``screws`` or ``screws.yaml``) in the
+        project's ``configs/plans/``, else in the packaged plans."""
+        p = Path(name_or_path)
+        if p.is_file():
+            return p
+        if not p.is_absolute():
+            fname = p.name if p.suffix in (".yaml", ".yml") else f"{p.name}.yaml"
+            for cand in (self.root / p, self.configs_dir() / "plans" / fname, packaged("plans", fname)):
+                if cand.is_file():
+                    return cand
+        known = ", ".join(sorted(_stem_paths([self.configs_dir() / "plans", packaged("plans")]))) or "none"
+        raise InputError("plan file not found", file=p,
+                         expected=f"a path, or a plan name: {known} (configs/plans/ or the packaged plans)")
 
     # raw -----------------------------------------------------------------------------
     def session_dir(self, session: str) -> Path:
@@ -99,8 +198,20 @@ class Catalog:
     def robot_reports_dir(self) -> Path:
         return self.reports / "robots"
 
+    def plan_reports_dir(self) -> Path:
+        return self.reports / "plan"
+
     def summary_file(self) -> Path:
         return self.reports / "summary.md"
 
     def rerun_file(self, name: str) -> Path:
         return self.reports / "rerun" / f"{name}.rrd"
+
+
+def default_pipeline_config(root: str | Path) -> Path:
+    """A project's pipeline config: ``configs/pipeline.yaml``, or ``pipeline.yaml`` at its top
+    when only that one exists."""
+    root = Path(root)
+    top = root / "pipeline.yaml"
+    nested = root / "configs" / "pipeline.yaml"
+    return top if top.is_file() and not nested.is_file() else nested

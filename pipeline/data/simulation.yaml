@@ -3,13 +3,15 @@
 # pipeline/simulate/config.py (unknown keys are errors). Presets at the end override parts
 # of this file: `--small` (tests, a few seconds), `--preset exact` (all noise off).
 seed: 20240514          # one seed for everything; each session has its own stream from it
-robot: panda            # nominal robot (configs/robots/panda.yaml)
+robot: panda            # nominal robot (a name: the project's configs/robots/, else pipeline/data/robots/)
 workers: 2              # processes writing sessions in parallel (output does not depend on it)
 
 true_robot:             # true robot = nominal DH table + Gaussian errors (1 sigma)
   length_sigma: 0.0005      # m, on every a_i and d_i
   angle_sigma_deg: 0.05     # on every alpha_i
   offset_sigma_deg: 0.05    # joint offsets theta_i
+  compliance: null          # rad/N·m per joint: a compliant truth (q_eff = q + c·tau(q), the robot's
+                            # inertials); null = rigid. Preset `compliant` sets one.
 
 tool:                   # marker tool on the flange = Motive rigid body "Tool"; ball for spheres
   body_name: Tool
@@ -65,6 +67,9 @@ mocap:                  # OptiTrack (Motive CSV export, format 1.23)
     tool_rate: 0.05         # gaps per tool marker per second
     base_rate: 0.01         # gaps per base marker per second
     mean_duration_s: 0.25   # exponential gap length
+    base_block_rate: 0.0    # events per second hiding several base markers at once (the arm in front of the plate)
+    base_block_markers: 2   # markers of M1-M6 hidden per event (drawn at random)
+    base_block_duration_s: 0.5  # mean (exponential) length of such an occlusion
   spike_rate: 0.005         # single-frame jumps per labelled marker per second
   spike_magnitude: [0.002, 0.02]  # m
   swap_rate: 0.005          # label swaps per rigid body per second
@@ -141,6 +146,12 @@ presets:
     grid: {limit: 4}
     sphere: {repetitions: 5, duration_s: 8.0, speed_rad_s: 1.0}   # 5 x 8 s = 40 s per socket
     mocap: {pre_roll_s: 0.5, post_roll_s: 0.5}
+  occluded:             # base markers hidden together (tests the auxiliary base frame [3.6-3.8])
+    mocap:
+      occlusion: {base_block_rate: 0.5, base_block_markers: 2, base_block_duration_s: 0.5}
+  compliant:            # a compliant true robot (joint compliance under gravity, METHOD.md §5),
+    true_robot:         # a few times the Panda's published joint stiffness: 0.1-0.6 mm at the tool
+      compliance: [0.0, 0.0003, 0.0002, 0.0003, 0.0005, 0.0005, 0.0]
   exact:                # all noise off, more digits: files reproduce the truth to < 1e-9 m
     mocap:
       noise_sigma: 0.0
