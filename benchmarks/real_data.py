@@ -10,12 +10,14 @@ folder; `pipeline run` runs on each; the metrics are make_sessions.py's (``mukca
 - **TIAGo** (FIGAROH held-out protocol v1, rules 1–2: fitted on the training file only, nothing
   re-estimated on the held-out files): BL norm RMSE with the model's own world→base transform
   on validation 11-26 and both confirmations, against FIGAROH's ``full_params`` 3.07 / 2.83 /
-  2.44 mm. The scored model is ``tiago_full`` (decided before any held-out number was seen: the
-  level of ``full_params``); the other datasets are printed for information.
+  2.44 mm. The scored model is ``tiago_cv`` (``select: cv`` with ``compliance: true``: what a
+  lab writes for 37 postures, decided before any held-out number was seen); the other datasets
+  are printed for information.
 - **MUKCa** (units panda_2, 3, 4, 6, 7): every model trained on a single placement, scored on
   the folder's other placements: median over them of the RMS spread of the ball about each
   socket's predicted centre and of |predicted hole distance − 50 mm|; the typical training
-  placement (median over the models) against the targets, and the worst model.
+  placement (median over the models) against the targets, and the worst model. The
+  single-placement datasets carry ``compliance: true`` (the Panda's joints are elastic).
 
 Writes ``reports/benchmarks/real_data.json``.
 """
@@ -35,7 +37,7 @@ import yaml
 FIGAROH_FULL = {"validation": 3.07, "confirmation 14:03": 2.83, "confirmation 15:04": 2.44}   # mm, BL norm RMSE
 TIAGO_HELD_OUT = {"validation": "tiago__val_2021-11-26-1105", "confirmation 14:03": "tiago__conf_2021-11-30-1403",
                   "confirmation 15:04": "tiago__conf_2021-11-30-1504"}
-TIAGO_MODEL = "tiago_full"
+TIAGO_MODEL = "tiago_cv"
 MUKCA_TARGETS = {"panda_2": (0.33, 0.14), "panda_3": (0.22, 0.05), "panda_4": (0.25, 0.08),
                  "panda_6": (0.23, 0.13), "panda_7": (0.26, 0.09)}   # mm: (RMS spread, |Δd|)
 
@@ -145,8 +147,8 @@ def main(argv=None) -> int:
                  "rows": out["extras"]["tiago"]}
         gap = ", ".join(f"{k} {scored[k] - FIGAROH_FULL[k]:+.2f}" for k in FIGAROH_FULL if k in scored)
         print(f"TIAGo target (below FIGAROH full_params on all three): {'met' if tiago['met'] else 'NOT met'} ({gap} mm)")
-    # joint compliance under gravity: in the core (identify(compliance=)), not yet passed by
-    # `pipeline run`, so through the Python API on the same data, same plain start and gauge
+    # joint compliance under gravity through the core API on the same data (rigid and compliant
+    # side by side; `pipeline run` itself uses the configs' `compliance:` / `select: cv`)
     comp_mukca, comp_rows = {}, []
     if not args.no_compliance:
         for unit in units:

@@ -19,6 +19,7 @@ import numpy as np
 
 from pipeline.identify.least_squares import Identification, Measurements, identify
 from pipeline.kinematics import tool_points
+from pipeline.kinematics.gravity import effective_joints
 
 
 @dataclass
@@ -54,10 +55,8 @@ def grouped_folds(groups, k: int, seed: int = 0) -> list[tuple[np.ndarray, np.nd
 
 
 def _predict(res: Identification, q: np.ndarray) -> np.ndarray:
-    if res.compliance is not None:
-        from pipeline.kinematics.gravity import deflected, gravity_torques
-        q = deflected(q, res.compliance, gravity_torques(res.model, q, res.inertials))
-    return tool_points(res.model, q).reshape(len(q), -1, 3)
+    """Tool points of the fitted model (its compliance, if any, applied)."""
+    return tool_points(res.model, effective_joints(res.model, q)).reshape(len(q), -1, 3)
 
 
 def held_out_errors(res: Identification, meas: Measurements) -> np.ndarray:

@@ -1,0 +1,143 @@
+"""``select: cv`` (issue 15 item 5): grouped K-fold cross-validation over a ladder of candidate
+models on the training data only; the winner refitted on all of it; the report's CV table;
+``pipeline check`` suggesting it for small data sets."""
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pipeline.config import DatasetSpec
+from pipeline.identify.least_squares import Measurements
+from pipeline.identify.selection import cross_validate, grouped_folds
+from pipeline.io.models import load_model
+from pipeline.kinematics import tool_points
+from pipeline.tasks.methods import cv_groups, cv_ladder
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 12), min_size=2, max_size=80), st.integers(2, 6), st.integers(0, 5))
+def test_grouped_folds_never_split_a_group(labels, k, seed):
+    groups = np.array(labels)
+    n_groups = len(np.unique(groups))
+    if not 2 <= k <= n_groups:
+        with pytest.raises(ValueError):
+            grouped_folds(groups, k, seed)
+        return
+    folds = grouped_folds(groups, k, seed)
+    assert len(folds) == k
+    tests = np.concatenate([te for _, te in folds])
+    assert np.array_equal(np.sort(tests), np.arange(len(groups)))          # every sample tested once
+    sizes = []
+    for train, test in folds:
+        assert not set(groups[train]) & set(groups[test])                 # a group on one side only
+        assert len(train) + len(test) == len(groups)
+        sizes.append(len(np.unique(groups[test])))
+    assert max(sizes) - min(sizes) <= 1
+
+
+def _data(truth, nominal, n, noise, seed):
+    q = nominal.random_configurations(n, rng=seed, margin=0.2)
+    p = tool_points(truth, q).reshape(n, -1, 3)
+    return Measurements(q, points=p + np.random.default_rng(seed + 7).normal(0, noise, p.shape))
+
+
+def _ladder(nominal):
+    dh = [nm for nm in nominal.parameter_names() if nm.rstrip("0123456789") in ("a", "d", "alpha", "theta")]
+    return {"registration only": {"fix": dh}, "full geometry": {}}
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return load_model("panda").with_tool_points([[0, 0, 0.1], [0.06, 0, 0.08], [0, 0.06, 0.08]])
+
+
+def test_cv_picks_the_full_model_when_the_geometry_is_wrong(panda):
+    truth = panda.with_parameters({"a3": 0.0845, "d5": 0.386, "theta4": 0.004, "alpha2": np.pi / 2 + 0.003})
+    meas = _data(truth, panda, 80, 1e-4, 0)
+    sel = cross_validate(panda, meas, _ladder(panda), cv_groups(meas), k=5)
+    assert sel.best == "full geometry"
+    rms = {r["candidate"]: r["cv_rms"] for r in sel.table}
+    assert rms["full geometry"] < 0.5 * rms["registration only"]
+    assert sel.model.rms < 2e-4 and sel.folds == 5 and sel.groups == 80     # refitted on every posture
+
+
+def test_cv_keeps_registration_only_when_the_nominal_is_right(panda):
+    """Truth = nominal, few noisy postures: freeing the geometry only fits noise, the held-out
+    folds say so."""
+    meas = _data(panda, panda, 14, 1e-3, 1)
+    sel = cross_validate(panda, meas, _ladder(panda), cv_groups(meas), k=7)
+    assert sel.best == "registration only"
+    assert "← selected" in next(l for l in sel.summary_lines() if l.startswith("registration only"))
+
+
+def test_ladder_and_groups():
+    panda = load_model("panda")
+    spec = DatasetSpec(method="closed_chain", sessions=["s"], select="cv", fix=["d1"])
+    ladder = cv_ladder(panda, spec)
+    assert list(ladder)[:3] == ["registration only", "joint offsets", "full geometry"]
+    assert "full geometry + compliance" in ladder and "joint offsets + compliance" in ladder   # panda has inertials
+    assert all("d1" in kw["fix"] for kw in ladder.values())                # the dataset's fix holds everywhere
+    assert not any(nm.startswith("theta") for nm in ladder["joint offsets"]["fix"])
+    assert sum("prior" in kw for kw in ladder.values()) == 2
+    assert "full geometry + compliance" not in cv_ladder(load_model("aubo_i5"), spec)   # no inertials
+    sockets = Measurements(np.zeros((6, 7)), socket=np.array([0, 0, 1, 1, 2, 2]))
+    assert np.array_equal(cv_groups(sockets), [0, 0, 1, 1, 2, 2])          # a socket is never split
+    with pytest.raises(ValueError, match="select"):
+        DatasetSpec(method="geometric", sessions=["s"], select="cv")
+
+
+@pytest.mark.slow
+def test_select_cv_through_pipeline_run(tmp_path):
+    """A ``select: cv`` dataset: the report's CV table (every candidate, the winner and why),
+    the selection in model.yaml's source, the winner is the lowest CV RMS; validation sets are
+    not read for it (the selection does not change when the validation list does)."""
+    from pipeline.dag.run import run_pipeline
+
+    raw = tmp_path / "raw"
+    for extra in ([], ["--pipeline-config", str(tmp_path / "full.yaml")]):
+        out = subprocess.run([sys.executable, "-m", "pipeline", "simulate", "--small", "--raw", str(raw), *extra],
+                             capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+    cfg = yaml.safe_load((tmp_path / "full.yaml").read_text())
+    cfg["datasets"] = {"RSAcv": {**cfg["datasets"]["RSA"], "select": "cv"}}
+    sel = {}
+    for validation in (["grid"], ["grid", "RSAcv"]):
+        cfg["validation"] = validation
+        (tmp_path / "pipeline.yaml").write_text(yaml.safe_dump(cfg))
+        code = run_pipeline(config=tmp_path / "pipeline.yaml", raw=raw, processed=tmp_path / "processed",
+                            reports=tmp_path / "reports", scheduler="sync", verbose=False, allow_untrusted=True)
+        assert code == 0
+        src = yaml.safe_load((tmp_path / "reports/RSAcv/model.yaml").read_text())["source"]
+        sel[len(validation)] = src["selection"]
+    assert sel[1] == sel[2]
+    s = sel[1]
+    best = min((r for r in s["table"] if r["cv_rms"] is not None), key=lambda r: r["cv_rms"])
+    assert best["candidate"] == s["best"] and len(s["table"]) == 7
+    report = (tmp_path / "reports/RSAcv/report.md").read_text()
+    assert "## Model selection (cross-validation)" in report and f"**{s['best']}** (selected)" in report
+    assert "Why: lowest" in report
+
+
+def test_check_suggests_select_cv_for_a_small_dataset(monkeypatch, tmp_path):
+    """``pipeline check`` of a dataset with few samples (static postures) suggests ``select: cv``;
+    not once the dataset has it, nor for a large one."""
+    from types import SimpleNamespace
+
+    from pipeline.report import check as C
+
+    panda = load_model("panda")
+    n = {"rows": 40}
+    monkeypatch.setattr(C, "load_session", lambda catalog, s: SimpleNamespace(robot="panda"))
+    monkeypatch.setattr(C, "session_model", lambda spec: panda)
+    monkeypatch.setattr(C, "read_samples", lambda catalog, s, spec, model: SimpleNamespace(
+        q=panda.random_configurations(n["rows"], rng=0)))
+    monkeypatch.setattr(C, "coverage_section", lambda *a, **k: [])
+    for select, rows, expect in ((None, 40, True), ("cv", 40, False), (None, 5000, False)):
+        n["rows"] = rows
+        cfg = SimpleNamespace(datasets={"T": DatasetSpec(method="mocap", sessions=["t"], select=select)})
+        _, warns = C.check_dataset(None, cfg, "T", tmp_path)
+        assert any("select: cv" in w for w in warns) == expect, (select, rows, warns)
