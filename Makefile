@@ -20,7 +20,7 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -e '.[test,plan]'
 	@touch $(STAMP)
 	@echo "environment ready in $(VENV)/"
 
@@ -35,11 +35,11 @@ test-all: setup
 	RUN_SLOW=1 $(PY) -m pytest -n 2 --dist loadfile tests
 
 raw: setup
-	$(PY) -m pipeline simulate --config configs/simulation.yaml --raw raw/
+	$(PY) -m pipeline simulate --raw raw/
 
 bench: setup
 	@mkdir -p reports/benchmarks
-	@set -e; for b in benchmarks/[!_]*.py; do echo "== $$b"; $(PY) $$b; done
+	$(PY) benchmarks/_run_all.py
 
 clean:
 	rm -rf processed reports .pytest_cache .hypothesis

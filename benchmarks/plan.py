@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 from pipeline.apps.aubo.report import METRIC_ROWS, format_value
+from pipeline.catalog import packaged
 from pipeline.apps.aubo.run import run_plan
 from pipeline.geometry import wrap_angle
 from pipeline.io.models import load_model
@@ -35,7 +36,7 @@ def main():
     with single_core(), tempfile.TemporaryDirectory() as tmp:
         t_ik = best_time(lambda: ik(model, T), repeat=5)
         t0 = time.perf_counter()
-        summary = run_plan("aubo_i5", ROOT / "configs" / "plans" / "screws.yaml", tmp, SEEDS)
+        summary = run_plan("aubo_i5", packaged("plans", "screws.yaml"), tmp, SEEDS)
         t_plan = time.perf_counter() - t0
     acc = ik_accuracy(model, q, ik(model, T))
     seconds = {"ik_10k": t_ik, "plan_run": t_plan}

@@ -24,10 +24,11 @@ BINS = 20
 
 
 def run(presets, raw: Path) -> tuple[float, float, list]:
+    from pipeline.catalog import packaged
     from pipeline.simulate.config import load_simulation_config
     from pipeline.simulate.sessions import simulate_all
 
-    cfg = load_simulation_config(ROOT / "configs" / "simulation.yaml", presets)
+    cfg = load_simulation_config(packaged("simulation.yaml"), presets)
     t0 = time.perf_counter()
     results = simulate_all(cfg, raw)
     seconds = time.perf_counter() - t0

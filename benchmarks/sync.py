@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.catalog import packaged
 from pipeline.config import SessionFile, load_yaml
 from pipeline.io.joint_logs import read_joints
 from pipeline.io.motive import MotiveTake, read_mocap
@@ -47,7 +48,7 @@ class Session:
 
 
 def simulate(raw: Path, seed: int, small: bool) -> Truth:
-    cfg = load_simulation_config(ROOT / "configs" / "simulation.yaml", ["small"] if small else [], seed)
+    cfg = load_simulation_config(packaged("simulation.yaml"), ["small"] if small else [], seed)
     cfg = cfg.model_copy(update={"sphere": cfg.sphere.model_copy(update={"enabled": False}), "workers": 2})
     simulate_all(cfg, raw)
     return load_truth(raw)

@@ -20,15 +20,30 @@ from pipeline.identify.sampling import spread_samples
 from pipeline.identify.validation import (closed_chain_errors, distance_errors, error_stats, mocap_errors,
                                           predicted_points, socket_centres)
 from pipeline.kinematics import RobotModel, fk, tool_points
+from pipeline.kinematics.gravity import Inertials, effective_joints, inertials_of
 from pipeline.io.models import load_model, write_model_yaml
 
 __all__ = ["identify_mocap", "identify_closed_chain", "evaluate_mocap", "evaluate_closed_chain",
            "Identification", "RobotModel", "load_model", "fk", "tool_points", "write_model_yaml",
-           "spread_samples"]
+           "spread_samples", "effective_joints", "predicted_points"]
 
 
 def _model(robot) -> RobotModel:
     return robot if isinstance(robot, RobotModel) else load_model(robot)
+
+
+def _compliance_options(model: RobotModel, options: dict) -> dict:
+    """``compliance=True`` / joint names → the robot's :class:`Inertials` (and the joints)."""
+    c = options.get("compliance")
+    if c is None or isinstance(c, Inertials):
+        return options
+    out = {k: v for k, v in options.items() if k != "compliance"}
+    if c is False:
+        return out
+    out["compliance"] = inertials_of(model)
+    if not isinstance(c, bool):
+        out["compliance_joints"] = [list(model.joint_names).index(j) if isinstance(j, str) else int(j) for j in c]
+    return out
 
 
 def identify_mocap(robot, q, points, *, identify_base: bool = True, method: str = "least_squares",
@@ -42,9 +57,12 @@ def identify_mocap(robot, q, points, *, identify_base: bool = True, method: str 
     analysis drops those joint 1 already explains); ``False`` trusts the given base exactly.
     ``method``: ``least_squares`` or ``pso``.
     ``options``: ``fix`` (names or name → reason), ``loss``, ``f_scale``, ``point_sigma``,
-    ``rtol`` … of :func:`pipeline.identify.least_squares.identify`.
+    ``rtol`` … of :func:`pipeline.identify.least_squares.identify`; ``compliance=True`` (or
+    joint names) identifies the joint compliances under gravity from the robot's own inertials
+    (the returned ``res.model`` carries them: :func:`effective_joints`).
     """
     model = _model(robot)
+    options = _compliance_options(model, options)
     pts = np.asarray(points, float)
     pts = pts[:, None, :] if pts.ndim == 2 else pts
     meas = Measurements(np.asarray(q, float), points=pts)
@@ -62,6 +80,7 @@ def identify_closed_chain(robot, q, socket, *, distances=(), socket_names=None,
     centres estimated), ``closed_chain_nominal_mean`` (thesis baseline) or ``pso``.
     """
     model = _model(robot)
+    options = _compliance_options(model, options)
     socket = np.asarray(socket, int)
     names = tuple(socket_names or (f"S{i}" for i in range(int(socket.max()) + 1)))
     meas = Measurements(np.asarray(q, float), socket=socket, socket_names=names,

@@ -19,6 +19,9 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)   # libyaml: ~10× faster, same results
+
+
 def read_yaml(path: str | Path) -> object:
     """Parse a YAML file; syntax errors become :class:`InputError` with the line."""
     path = Path(path)
@@ -27,7 +30,7 @@ def read_yaml(path: str | Path) -> object:
     except FileNotFoundError:
         raise InputError("file not found", file=path) from None
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_SAFE_LOADER)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         row = mark.line + 1 if mark is not None else None
@@ -139,6 +142,22 @@ class StdSpec(Strict):
     joints: list[dict[str, float | None]] | None = None
     tool_points: list[list[float | None]] | None = None
     T_world_base: dict[str, float | None] | None = None
+    compliance: list[float | None] | None = None
+
+
+class BodyInertial(Strict):
+    """The body a joint moves (everything it carries), for gravity torques: mass and centre of
+    mass in the robot's world frame (a URDF's root link) with every joint at q = 0."""
+
+    mass: float = Field(ge=0)                                   # kg
+    com: tuple[float, float, float]                             # m
+
+
+class Payload(Strict):
+    """A tool on the flange, for gravity torques: mass and centre in the last joint frame."""
+
+    mass: float = Field(ge=0)                                   # kg
+    com: tuple[float, float, float] = (0.0, 0.0, 0.0)           # m
 
 
 class ModelFile(Strict):
@@ -155,6 +174,13 @@ class ModelFile(Strict):
     T_world_base: Matrix4 | None = None
     std: StdSpec | None = None
     source: dict[str, object] | None = None
+    # joint compliance under gravity (METHOD.md §5): c_i rad/N·m per joint (model.yaml), the
+    # bodies' inertials where the URDF / the joints give none, a tool payload, gravity (m/s²)
+    # in the base frame (DH frame 0; default −z of the file's world frame)
+    compliance: list[float] | None = None
+    inertials: dict[str, BodyInertial] | None = None
+    payload: Payload | None = None
+    gravity: tuple[float, float, float] | None = None
 
     _m4_tool = field_validator("tool_frame")(classmethod(lambda cls, v: _check_matrix4(v)))
     _m4_base = field_validator("T_world_base")(classmethod(lambda cls, v: _check_matrix4(v)))
@@ -287,6 +313,14 @@ class DatasetSpec(Strict):
     loss: Literal["linear", "soft_l1", "huber", "cauchy"] = "linear"
     max_samples: int | None = Field(default=None, gt=0)
     prior: Prior | None = None            # closed_chain / mocap: MAP with this prior around nominal
+    # closed_chain / mocap: joint compliance under gravity (true: every joint; or joint names)
+    compliance: bool | list[str] = False
+    # closed_chain / mocap: choose the model by grouped K-fold cross-validation on the training data
+    select: Literal["cv"] | None = None
+    cv_folds: int = Field(default=5, ge=2)
+    # mocap with a tool rigid body: fit its orientation too (e_R [4.4], 1σ orientation_sigma rad)
+    orientation: bool = False
+    orientation_sigma: float = Field(default=8.7e-4, gt=0)    # rad (0.05°)
     description: str | None = None
     dualbase_config: str | None = None   # method dualbase: its YAML (relative to this file)
     table: str | None = None             # method dualbase: the measurement CSV (default: the YAML's)
@@ -297,6 +331,11 @@ class DatasetSpec(Strict):
             raise ValueError(f"method '{self.method}' needs at least one session in 'sessions'")
         if self.prior is not None and self.method not in ("closed_chain", "mocap"):
             raise ValueError(f"'prior' applies to methods closed_chain and mocap, not '{self.method}'")
+        for key in ("compliance", "select"):
+            if getattr(self, key) and self.method not in ("closed_chain", "mocap"):
+                raise ValueError(f"'{key}' applies to methods closed_chain and mocap, not '{self.method}'")
+        if self.orientation and self.method != "mocap":
+            raise ValueError(f"'orientation' applies to method mocap (a tool rigid body), not '{self.method}'")
         if self.method == "dualbase" and not self.dualbase_config:
             raise ValueError("method 'dualbase' needs 'dualbase_config' (the dualbase YAML)")
         return self

@@ -66,11 +66,13 @@ def test_models_are_close_to_the_truth(small):
 def test_stage_outputs_follow_the_contract(small):
     root, _ = small
     base = pd.read_parquet(root / "processed/rsa/base.parquet")
-    assert {"time", "base_ok", "T.00", "T.33", "p.1.x"} <= set(base.columns)
+    assert {"time", "base_ok", "T_00", "T_33", "p1_x"} <= set(base.columns)
     assert base["base_ok"].mean() > 0.95
     import pyarrow.parquet as pq
     meta = pq.read_schema(root / "processed/rsa/sync.parquet").metadata[b"pipeline"]
     assert b"offset" in meta and b"units" in meta and b"sources" in meta
+    from test_outputs import assert_outputs_read_well     # units, SQL names, JSON, sources (issue 17)
+    assert_outputs_read_well(root / "processed")
 
 
 def test_rerun_is_cached_and_a_change_reruns_downstream_only(small, capsys):

@@ -19,7 +19,7 @@ import pytest
 import yaml
 
 from conftest import ROOT, simulate_small
-from pipeline.catalog import Catalog
+from pipeline.catalog import Catalog, packaged
 from pipeline.dag.run import run_lock, run_pipeline
 from pipeline.errors import InputError
 
@@ -42,6 +42,7 @@ def project(tmp_path_factory):
     preset recorded in it, and one complete run as the reference."""
     root = tmp_path_factory.mktemp("faults")
     shutil.copytree(ROOT / "configs", root / "configs")
+    shutil.copytree(packaged("robots"), root / "configs" / "robots")    # shadow the packaged robots
     old = os.getcwd()
     os.chdir(root)
     try:

@@ -22,7 +22,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from conftest import ROOT, assert_input_error
-from pipeline.catalog import Catalog
+from pipeline.catalog import Catalog, packaged
 from pipeline.config import PipelineFile, SessionFile, load_yaml, parse
 from pipeline.errors import CorruptOutputError, InputError, MissingOutputError
 from pipeline.io import units as U
@@ -37,7 +37,7 @@ from pipeline.simulate.sessions import pipeline_config_text, session_specs, simu
 from pipeline.tasks import mocap as M
 from pipeline.tasks import sessions as S
 
-SIM_CONFIG = ROOT / "configs" / "simulation.yaml"
+SIM_CONFIG = packaged("simulation.yaml")
 FIXTURES = ROOT / "tests" / "fixtures" / "io"
 PANDA = load_model("panda")
 JOINTS = list(PANDA.joint_names)

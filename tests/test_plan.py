@@ -15,13 +15,14 @@ from pipeline.apps.aubo.planners import make_setup, plan_straight
 from pipeline.apps.aubo.rrt import rrt_connect
 from pipeline.apps.aubo.straight_line import poses, straight_line
 from pipeline.apps.aubo.trajectory import arclength_resample, densify, segment_deviation, spread, time_law
+from pipeline.catalog import packaged
 from pipeline.errors import InputError
 from pipeline.kinematics import fk
 from pipeline.kinematics.ik_aubo import ik
 from pipeline.kinematics.pose_error import pose_errors
 
 ROOT = Path(__file__).resolve().parent.parent
-SHIPPED = ROOT / "configs" / "plans" / "screws.yaml"
+SHIPPED = packaged("plans", "screws.yaml")     # pipeline/data/plans/screws.yaml
 
 
 @pytest.fixture(scope="module")

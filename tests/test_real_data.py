@@ -88,6 +88,7 @@ def test_mukca_one_placement_makes_fk_consistent_on_the_others(real):
     from pipeline.config import SessionFile, load_yaml
     from pipeline.io.joint_logs import read_joints
     from pipeline.kinematics import tool_points
+    from pipeline.kinematics.gravity import effective_joints
     from pipeline.io.models import load_model
     rows = {(r["model"], r["validation"]): r for r in real["out"]["extras"]["mukca_panda_3"]}
     checked = 0
@@ -100,6 +101,7 @@ def test_mukca_one_placement_makes_fk_consistent_on_the_others(real):
         for sname in cfg["datasets"][val]["sessions"]:
             spec = load_yaml(SessionFile, real["root"] / "raw" / sname / "session.yaml")
             q = read_joints(spec.joints, real["root"] / "raw" / sname, m.joint_names).q
+            q = effective_joints(m, q)          # the single-placement models carry a joint compliance
             centres.append(tool_points(m, q).reshape(len(q), -1, 3)[:, 0].mean(axis=0))
         assert r["distance_mm"] == pytest.approx(np.linalg.norm(centres[0] - centres[1]) * 1e3, abs=1e-9)
         checked += 1
@@ -132,7 +134,8 @@ def test_mukca_identifiability_is_chosen_by_the_pipeline(real):
     assert all("fix" not in ds for ds in cfg["datasets"].values())
     for ds in cfg["datasets"]:
         model = yaml.safe_load((real["root"] / f"reports/mukca_panda_3/{ds}/model.yaml").read_text())
-        assert model["source"]["rank"] == 23 and model["source"]["condition_number"] < 110, ds
+        n_c = len((model["source"].get("compliance") or {}).get("joints", []))   # `compliance: true` datasets
+        assert model["source"]["rank"] - n_c == 23 and model["source"]["condition_number"] < 110, ds
         assert model["source"]["trusted"] and not model["source"]["warnings"], ds
     p = pd.read_parquet(real["root"] / "processed/mukca_panda_3/results/panda_3__frontcenter_parameters.parquet")
     why = p[p.status == "fixed"].set_index("parameter")["reason"]
@@ -155,9 +158,11 @@ def test_mukca_plain_gauge_predicts_as_the_hand_written_one(real):
     plain = load_model(real["root"] / "reports/mukca_panda_3/panda_3__backleft/model.yaml")
     q = [np.loadtxt(EXTERNAL / f"mukca_sockets/panda_3/backleft/hole_{h}.csv", delimiter=",") for h in (0, 1)]
     meas = Measurements(np.vstack(q), socket=np.repeat([0, 1], [len(q[0]), len(q[1])]), distances=((0, 1, 0.05),))
-    hand = identify(nominal, meas, fix=real["ms"].PANDA_FIX_BEFORE).model
+    from pipeline.kinematics.gravity import effective_joints, inertials_of
+    # the config's single-placement datasets carry `compliance: true`: the hand-written gauge too
+    hand = identify(nominal, meas, fix=real["ms"].PANDA_FIX_BEFORE, compliance=inertials_of(nominal)).model
     held = np.vstack([np.loadtxt(EXTERNAL / f"mukca_sockets/panda_3/frontright/hole_{h}.csv", delimiter=",") for h in (0, 1)])
-    a, b = tool_points(plain, held), tool_points(hand, held)
+    a, b = tool_points(plain, effective_joints(plain, held)), tool_points(hand, effective_joints(hand, held))
     T, _ = fit_rigid_transform(a, b)
     assert np.abs(transform_points(T, a) - b).max() < 0.02e-3
 

@@ -78,7 +78,8 @@ def test_summary_tables_are_the_results(run):
     seen = 0
     for t in (t for t in tables if t["heading"].startswith("Validation on")):
         entry = t["heading"].split("`")[1]
-        assert t["header"] == ["dataset", "model", "samples", "mean", "std", "max"]
+        rot = t["header"][6:] == ["e_R mean", "e_R max"]     # a set with a tool rigid body: e_R [4.4], deg
+        assert t["header"] == ["dataset", "model", "samples", "mean", "std", "max"] + (["e_R mean", "e_R max"] if rot else [])
         for ds, model, n, *vals in t["rows"]:
             r = stats[(stats.dataset == ds) & (stats.model == model) & (stats.validation == entry)]
             assert len(r) == 1, (ds, model, entry)
@@ -86,6 +87,8 @@ def test_summary_tables_are_the_results(run):
             assert int(n) == r["n"]
             for cell, col in zip(vals, ("mean", "std", "max")):
                 assert close(cell, r[col] * MM, 3), (ds, model, entry, col, cell, r[col])
+            for cell, col in zip(vals[3:], ("rot_mean", "rot_max")):
+                assert cell == "—" if not np.isfinite(r[col]) else close(cell, np.degrees(r[col]), 3), (ds, model, col)
             seen += 1
     assert seen == len(stats)                           # every result row is in the matrix, once
     # thesis Table 4.4 layout: statistics over the repetition models, recomputed from the results
@@ -163,12 +166,14 @@ def test_dataset_report_tables_are_the_results(run):
         for t in (t for t in tables if t["heading"].startswith("Validation on")):
             entry = t["heading"].split("`")[1]
             nom = val[(val.dataset == "nominal") & (val.validation == entry)]["mean"].iloc[0]
-            for d, model, n, mean, sd, mx, factor in t["rows"]:
+            for d, model, n, mean, sd, mx, factor, *rot in t["rows"]:
                 r = val[(val.dataset == d) & (val.model == model) & (val.validation == entry)].iloc[0]
                 assert int(n) == r["n"]
                 for cell, col in ((mean, "mean"), (sd, "std"), (mx, "max")):
                     assert close(cell, r[col] * MM, 3), (ds, entry, model, col)
                 assert close(factor, nom / r["mean"], 2)
+                for cell, col in zip(rot, ("rot_mean", "rot_max")):      # e_R [4.4], deg, where measured
+                    assert cell == "—" if not np.isfinite(r[col]) else close(cell, np.degrees(r[col]), 3)
 
 
 def test_repetition_deltas_and_identifiability(run):

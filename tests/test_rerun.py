@@ -27,7 +27,7 @@ from pipeline.simulate.sessions import simulate_all
 from synthetic import perturbed
 
 ROOT = Path(__file__).resolve().parent.parent
-SIM_CONFIG = ROOT / "configs" / "simulation.yaml"
+SIM_CONFIG = C.packaged("simulation.yaml")
 CONFIG = {"robot": "panda",
           "datasets": {"P1": {"method": "closed_chain", "sessions": ["sph_P1_r1"]},
                        "Pall": {"method": "closed_chain", "sessions": ["sph_P1_r1", "sph_P2_r1", "sph_P3_r1"]},
@@ -198,14 +198,14 @@ def synthetic_base(cat, session, T_world_base, model):
     qn = [c for c in joints.columns if c != "time"]
     src = np.linspace(0, 1, len(joints))
     q = np.column_stack([np.interp(np.linspace(0, 1, len(t)), src, joints[c]) for c in qn])
-    df = pd.DataFrame({"time": t, **{f"q.{c}": q[:, i] for i, c in enumerate(qn)}})
+    df = pd.DataFrame({"time": t, **{f"q_{c}": q[:, i] for i, c in enumerate(qn)}})
     p = tool_points(model, q)
     for i, c in enumerate("xyz"):
-        df[f"p.0.{c}"] = p[:, i]
+        df[f"p1_{c}"] = p[:, i]
     T_bw = np.linalg.inv(T_world_base)
     for i in range(4):
         for j in range(4):
-            df[f"T.{i}{j}"] = T_bw[i, j]
+            df[f"T_{i}{j}"] = T_bw[i, j]
     df["base_ok"] = np.arange(len(t)) % 10 != 3
     write_parquet(df, cat.stage_file(session, "base"))
 
@@ -299,8 +299,8 @@ def synthetic_circles(cat, session, model, per_joint=120):
         lo, hi = model.q_min[j] * 0.8, model.q_max[j] * 0.8
         q[j * per_joint:(j + 1) * per_joint, j] = np.linspace(lo, hi, per_joint)
     p = tool_points(model, q)
-    df = pd.DataFrame({"time": np.arange(len(q)) / 240.0, **{f"q.joint{i + 1}": q[:, i] for i in range(7)},
-                       "p.0.x": p[:, 0], "p.0.y": p[:, 1], "p.0.z": p[:, 2]})
+    df = pd.DataFrame({"time": np.arange(len(q)) / 240.0, **{f"q_joint{i + 1}": q[:, i] for i in range(7)},
+                       "p1_x": p[:, 0], "p1_y": p[:, 1], "p1_z": p[:, 2]})
     write_parquet(df, cat.stage_file(session, "base"))
     seg = pd.DataFrame({"joint": np.arange(7), "start_index": np.arange(7) * per_joint,
                         "end_index": np.arange(1, 8) * per_joint - 1})

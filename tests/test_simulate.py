@@ -16,6 +16,7 @@ import pytest
 from click.testing import CliRunner
 from scipy.interpolate import CubicSpline
 
+from pipeline.catalog import packaged
 from pipeline.config import PipelineFile, SessionFile, load_yaml
 from pipeline.geometry import transform_points
 from pipeline.kinematics import tool_points
@@ -26,7 +27,7 @@ from pipeline.simulate.truth import load_truth
 from test_motive_writer import grammar
 
 ROOT = Path(__file__).resolve().parent.parent
-CONFIG = ROOT / "configs" / "simulation.yaml"
+CONFIG = packaged("simulation.yaml")           # pipeline/data/simulation.yaml
 MOCAP_SESSIONS = ("circles", "rsa", "grid")
 
 
@@ -222,7 +223,7 @@ def test_pipeline_yaml_has_the_true_socket_distances(exact_raw):
     assert {d.points: d.value for d in pall.distances}.keys() == true.keys()
     for d in pall.distances:
         assert abs(d.value - true[d.points]) < 1e-9
-    assert spec.validation == ["RSA", "grid"] and spec.datasets["GEO"].sessions == ["circles"]
+    assert spec.validation == ["RSA", "grid", "Pall"] and spec.datasets["GEO"].sessions == ["circles"]
     assert [spec.datasets[p].method for p in ("P1", "P2", "P3", "Pall")] == ["closed_chain"] * 4
     assert len(pall.sessions) == 15 and spec.datasets["RSA"].method == "mocap"
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import sys
+from pathlib import Path
 
 import click
 
@@ -15,6 +16,8 @@ import click
 COMMANDS: dict[str, tuple[str, str]] = {
     "all": ("pipeline.cli.robots:all_command",
             "What `make all` runs: every stage that exists, on the default recordings."),
+    "init": ("pipeline.cli.init:init_command",
+             "Lay out a new project folder (configs/, raw/, .gitignore) for a lab's own recordings."),
     "fk": ("pipeline.cli.robots:fk_command",
            "Forward kinematics of a robot at one configuration: print the tool pose."),
     "robots": ("pipeline.cli.robots:robots_command",
@@ -35,6 +38,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
              "AUBO-i5 straight-line Cartesian planning vs OMPL RRTConnect."),
     "compensate": ("pipeline.apps.compensate.cli:command",
                    "Joints with which the calibrated robot reaches Cartesian targets, or a corrected joint program."),
+    "design": ("pipeline.apps.design.cli:command",
+               "D-optimal configurations for a mocap or socket session, as an executable joint trajectory."),
 }
 
 
@@ -65,11 +70,30 @@ class LazyGroup(click.Group):
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="cobot-calib-pipeline")
-def cli():
+@click.option("--project", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Project folder (configs/, raw/, processed/, reports/). Default: the nearest folder "
+                   "at or above the working directory holding configs/ or a pipeline.yaml "
+                   "($PIPELINE_PROJECT if set).")
+@click.option("-v", "--verbose", count=True,
+              help="More output: why each task runs, tracebacks of failures (every command).")
+@click.option("-q", "--quiet", is_flag=True, help="No progress output, only errors and results (every command).")
+def cli(project, verbose, quiet):
     """Kinematic calibration pipeline for collaborative robots.
 
-    Typical use: `make all`, then read reports/summary.md. Every command has --help.
+    Typical use: `make all` in a checkout, or `pipeline init DIR` for a lab's own project; then
+    read reports/summary.md. Every command has --help.
+
+    Progress: a live display on a terminal, plain lines otherwise; NO_COLOR=1 turns colours off.
+    Shell completion (bash): eval "$(_PIPELINE_COMPLETE=bash_source pipeline)" (zsh_source,
+    fish_source for the other shells).
     """
+    from pipeline.dag.progress import NORMAL, QUIET, VERBOSE, set_verbosity
+
+    set_verbosity(QUIET if quiet else VERBOSE if verbose else NORMAL)
+    if project is not None:
+        from pipeline.catalog import use_project
+
+        use_project(project)
 
 
 def main(argv=None):
@@ -86,6 +110,11 @@ def main(argv=None):
         if isinstance(code, int) and code:
             sys.exit(code)
     except InputError as exc:
+        from pipeline.dag.progress import VERBOSE, verbosity
+
+        if verbosity() >= VERBOSE:
+            import traceback
+            traceback.print_exc()
         click.echo(f"error: {exc}", err=True)
         sys.exit(2)
     except click.exceptions.Abort:

@@ -1,5 +1,7 @@
 """``pipeline run`` as a library function: lock the processed folder, build the task graph from
-the pipeline config, run it on dask, summarise (exit code 0 / 1)."""
+the pipeline config, run it on dask with a progress display (:mod:`pipeline.dag.progress`),
+summarise (exit code 0 / 1); or, with ``dry_run``, only say what would run and why
+(:func:`pipeline.dag.runner.explain`)."""
 from __future__ import annotations
 
 import contextlib
@@ -9,6 +11,7 @@ import time
 
 from pipeline.catalog import Catalog
 from pipeline.config import PipelineFile, load_yaml
+from pipeline.dag import progress as progress_
 from pipeline.dag import runner
 from pipeline.errors import InputError
 
@@ -53,28 +56,88 @@ def untrusted_models(results: dict[str, dict]) -> list[str]:
     return out
 
 
+def _level(verbose) -> int:
+    """``verbose``: True (the process-wide verbosity, normal by default), False (quiet) or a level."""
+    if verbose is True:
+        return progress_.verbosity()
+    if verbose is False or verbose is None:
+        return progress_.QUIET
+    return int(verbose)
+
+
+def _workers(scheduler: str, workers: int | None) -> int:
+    if scheduler in ("sync", "synchronous"):
+        return 1
+    return workers or os.cpu_count() or 1
+
+
+def print_plan(ctx: runner.Context, tasks: dict, level: int) -> int:
+    """Print what a run would do and why (nothing runs, nothing is written); exit code 0."""
+    plan = runner.explain(ctx, tasks)
+    todo = [p for p in plan.values() if p["status"] == "run"]
+    known = [p["seconds"] for p in todo if p["seconds"] is not None]
+    est = (f"; the last runs of the known ones took {sum(known):.1f} s of task time" if known else "")
+    runner.echo(f"pipeline run --dry-run: {len(plan)} tasks, {len(todo)} would run, "
+                f"{len(plan) - len(todo)} cached{est}")
+    for p in plan.values():
+        if p["status"] == "run":
+            runner.echo(f"  [would run] {p['key']}: " + "; ".join(p["reasons"]))
+        elif level >= progress_.VERBOSE:
+            runner.echo(f"  [   cached] {p['key']}")
+    return 0
+
+
+def _prestart_figures(ctx: runner.Context, tasks: dict, scheduler: str) -> bool:
+    """Start the report's figure workers at once when the report task will surely run (no
+    record of it: a first run, or ``--force``) in this process (threads / sync scheduler): their
+    start-up then overlaps the sessions and identifications instead of delaying the report."""
+    if "report/summary" not in tasks or scheduler not in ("threads", "sync", "synchronous"):
+        return False
+    if not ctx.force and runner.has_record(ctx, "report/summary"):
+        return False
+    from pipeline.report import plots
+    return plots.prestart() > 0
+
+
 def run_pipeline(config=None, raw=None, processed=None, reports=None, scheduler="threads",
                  workers=None, only=None, force=False, verbose=True, wait=False,
-                 allow_untrusted=False) -> int:
+                 allow_untrusted=False, dry_run=False) -> int:
     """Run the whole pipeline (or ``only`` one dataset / session); returns the exit code
     (0: everything succeeded; 1: some sessions/datasets failed — the others completed — or a
-    dataset's pooled model is untrusted, unless ``allow_untrusted``)."""
+    dataset's pooled model is untrusted, unless ``allow_untrusted``). ``verbose``: True (the
+    process-wide verbosity of :mod:`pipeline.dag.progress`), False (quiet) or a level 0–2;
+    ``dry_run``: list what would run and why, run nothing (no lock taken, nothing written)."""
     t0 = time.perf_counter()
+    level = _level(verbose)
     cat = Catalog.default(raw, processed, reports, config)
     cfg = load_yaml(PipelineFile, cat.config)
-    ctx = runner.Context(cat, force=force, verbose=verbose)
+    ctx = runner.Context(cat, force=force, verbose=False)    # the progress display prints
     from pipeline.dag import graph
 
+    if dry_run:
+        return print_plan(ctx, graph.build(ctx, cfg, only=only), level)
     with run_lock(cat, wait=wait):
         removed = runner.clean_stale_temporaries(cat)
         tasks = graph.build(ctx, cfg, only=only)
-        if verbose:
+        if level > progress_.QUIET:
             kinds = [t.kind for t in tasks.values()]
             print(f"pipeline run: {len(tasks)} tasks ({kinds.count('stage')} session stages, "
                   f"{kinds.count('dataset')} identifications, {kinds.count('validation')} validations) "
                   f"on scheduler '{scheduler}'"
                   + (f"; removed {removed} stale temporary files" if removed else ""), flush=True)
-        results = runner.run_graph(ctx, tasks, scheduler=scheduler, workers=workers)
+        reasons = None
+        if level >= progress_.VERBOSE:          # why each task runs (hashes the inputs once more)
+            reasons = {k: p["reasons"] for k, p in runner.explain(ctx, tasks).items()}
+        warm = _prestart_figures(ctx, tasks, scheduler)
+        try:
+            with progress_.Progress(tasks, title="pipeline run", workers=_workers(scheduler, workers),
+                                    expected=runner.last_seconds(ctx, tasks), reasons=reasons,
+                                    level=level) as prog:
+                results = runner.run_graph(ctx, tasks, scheduler=scheduler, workers=workers, progress=prog)
+        finally:
+            if warm:
+                from pipeline.report import plots
+                plots.release_prestarted()
     lines, code = runner.summarise(results)
     untrusted = untrusted_models(results)
     if untrusted:
@@ -82,6 +145,6 @@ def run_pipeline(config=None, raw=None, processed=None, reports=None, scheduler=
                      + ("; allowed by --allow-untrusted)" if allow_untrusted else "; exit 1 — --allow-untrusted keeps 0)"))
         if not allow_untrusted:
             code = max(code, 1)
-    if verbose:
+    if level > progress_.QUIET:
         runner.echo(*lines, f"wall time {time.perf_counter() - t0:.1f} s; summary: {cat.summary_file()}")
     return code

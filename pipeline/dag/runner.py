@@ -13,6 +13,13 @@ recorded task or one the next run redoes. A task that fails has its declared out
 completes. Tasks whose ``needs`` is a subset of their ``deps`` (validations, reports) receive
 the upstream *records* (status, error, payload) and decide themselves what a failed optional
 input means.
+
+:func:`explain` (``pipeline run --dry-run``) predicts, without running anything, which tasks
+would run and why: each record keeps the fingerprint's parts (code version, config-slice hash,
+input hashes, upstream fingerprints) and the task's duration (the progress display's ETA).
+Tasks print nothing themselves under :func:`run_graph` with a ``progress``: the scheduler's
+callbacks report starts and ends in the calling process (:mod:`pipeline.dag.progress`), which
+prints the one line per task (:func:`task_line`) off a terminal.
 """
 from __future__ import annotations
 
@@ -30,7 +37,7 @@ from typing import Callable
 from pipeline.catalog import Catalog
 from pipeline.errors import InputError
 from pipeline.io.files import atomic_write_text
-from pipeline.io.parquet import file_hash
+from pipeline.io.parquet import file_hash, recording_reads
 
 
 @dataclass
@@ -56,7 +63,7 @@ class Context:
 
     catalog: Catalog
     force: bool = False
-    verbose: bool = True
+    verbose: bool = True      # print one line per finished task (when no progress display runs it)
 
 
 @lru_cache(maxsize=1)
@@ -74,17 +81,36 @@ def _manifest_path(ctx: Context, key: str) -> Path:
     return ctx.catalog.manifest_dir() / (key.replace("/", "__") + ".json")
 
 
-def fingerprint(task: Task, upstream: list[dict]) -> str:
+def fingerprint_parts(task: Task, upstream: list[dict]) -> dict:
+    """What a fingerprint is made of: the code version, the config slice (as canonical JSON),
+    each input file's sha256 (``<missing>``) and each upstream task's fingerprint. Recorded in
+    the manifest so that :func:`explain` can say which of them changed."""
+    return {"code": code_version(),
+            "params": json.dumps(task.params, sort_keys=True, default=str),
+            "inputs": {str(p): file_hash(p) if Path(p).exists() else "<missing>" for p in task.inputs},
+            "upstream": [[str(u.get("key")), str(u.get("fingerprint"))] for u in upstream]}
+
+
+def fingerprint_of(task: Task, parts: dict) -> str:
     h = hashlib.sha256()
-    h.update(code_version().encode())
+    h.update(parts["code"].encode())
     h.update(task.key.encode())
-    h.update(json.dumps(task.params, sort_keys=True, default=str).encode())
-    for p in task.inputs:
-        h.update(str(p).encode())
-        h.update(file_hash(p).encode() if Path(p).exists() else b"<missing>")
-    for u in upstream:
-        h.update(str(u.get("fingerprint")).encode())
+    h.update(parts["params"].encode())
+    for p, digest in parts["inputs"].items():
+        h.update(p.encode())
+        h.update(digest.encode())
+    for _, fp in parts["upstream"]:
+        h.update(fp.encode())
     return h.hexdigest()
+
+
+def fingerprint(task: Task, upstream: list[dict]) -> str:
+    return fingerprint_of(task, fingerprint_parts(task, upstream))
+
+
+def recorded_parts(parts: dict) -> dict:
+    """The parts as the manifest keeps them: the config slice as its hash."""
+    return {**parts, "params": hashlib.sha256(parts["params"].encode()).hexdigest()[:16]}
 
 
 def output_record(path: Path) -> dict:
@@ -92,25 +118,38 @@ def output_record(path: Path) -> dict:
     return {"path": str(path), "size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha256": file_hash(path)}
 
 
-def outputs_intact(recorded: list, outputs: list[Path]) -> bool:
-    """Every declared output exists and is the file the recorded run wrote: same size, and the
-    same sha256 when the modification time moved (cheap when nothing was touched)."""
+def output_problem(recorded: list, outputs: list[Path]) -> str | None:
+    """``None`` when every declared output exists and is the file the recorded run wrote (same
+    size, and the same sha256 when the modification time moved: cheap when nothing was
+    touched); else what is wrong with the first one that is not."""
     by_path = {r.get("path"): r for r in recorded if isinstance(r, dict)}
     for o in outputs:
         o = Path(o)
         r = by_path.get(str(o))
         if r is None:               # not written by that run (a report's failed part): still absent?
             if o.exists():
-                return False
+                return f"output {o} appeared (the recorded run did not write it)"
             continue
         if not o.is_file():
-            return False
+            return f"output {o} is missing"
         st = o.stat()
         if st.st_size != r.get("size"):
-            return False
+            return f"output {o} was altered (size {st.st_size} instead of {r.get('size')} bytes)"
         if st.st_mtime_ns != r.get("mtime_ns") and file_hash(o) != r.get("sha256"):
-            return False
-    return True
+            return f"output {o} was altered (content changed)"
+    return None
+
+
+def outputs_intact(recorded: list, outputs: list[Path]) -> bool:
+    """Every declared output exists and is the file the recorded run wrote (:func:`output_problem`)."""
+    return output_problem(recorded, outputs) is None
+
+
+def _checked_outputs(task: Task, recorded: list) -> list[Path]:
+    """The declared outputs and every other file the recorded run wrote (a report's figures)."""
+    declared = set(map(Path, task.outputs))
+    extra = [Path(r["path"]) for r in recorded if isinstance(r, dict) and Path(r["path"]) not in declared]
+    return list(task.outputs) + extra
 
 
 def remove_outputs(task: Task, recorded: list = ()) -> None:
@@ -143,19 +182,20 @@ def execute(ctx: Context, task: Task, *upstream: dict) -> dict:
         return _report(ctx, {"key": task.key, "kind": task.kind, "status": "skipped",
                              "error": f"upstream failed: {', '.join(bad)}" + (f" ({why})" if why else ""),
                              "seconds": 0.0})
-    fp = fingerprint(task, list(upstream))
+    parts = fingerprint_parts(task, list(upstream))
+    fp = fingerprint_of(task, parts)
     mpath = _manifest_path(ctx, task.key)
     rec = _read_record(mpath)
     recorded = rec.get("outputs") or []
     if not ctx.force and rec:
-        extra = [Path(r["path"]) for r in recorded if isinstance(r, dict) and Path(r["path"]) not in set(map(Path, task.outputs))]
-        if rec.get("fingerprint") == fp and outputs_intact(recorded, list(task.outputs) + extra):
+        if rec.get("fingerprint") == fp and outputs_intact(recorded, _checked_outputs(task, recorded)):
             return _report(ctx, {"key": task.key, "kind": task.kind, "status": "cached", "fingerprint": fp,
                                  "payload": rec.get("payload", {}), "seconds": time.perf_counter() - t0})
     mpath.unlink(missing_ok=True)      # the outputs are about to change: never trust the old record
     try:
         args = upstream if task.tolerant else [u.get("payload", {}) for u in upstream]
-        payload = task.func(ctx, task, *args) or {}
+        with recording_reads(ctx.catalog.processed):     # the Parquet files it reads → its outputs' sources
+            payload = task.func(ctx, task, *args) or {}
         missing = [str(o) for o in task.outputs if not Path(o).is_file()]
         if missing and not task.tolerant:      # a report may leave out what failed upstream
             raise RuntimeError(f"task did not write its declared outputs: {missing}")
@@ -174,16 +214,116 @@ def execute(ctx: Context, task: Task, *upstream: dict) -> dict:
     rec = {"key": task.key, "kind": task.kind, "status": "ran", "fingerprint": fp, "payload": payload,
            "seconds": time.perf_counter() - t0}
     atomic_write_text(mpath, json.dumps({"fingerprint": fp, "payload": payload, "code": code_version(),
-                                         "outputs": outputs}, default=str, indent=1))
+                                         "outputs": outputs, "parts": recorded_parts(parts),
+                                         "seconds": round(rec["seconds"], 3)}, default=str, indent=1))
     return _report(ctx, rec)
+
+
+def task_line(rec: dict) -> str:
+    """The one line a finished task prints: ``  [    ran]   0.03 s  session/grid/base``
+    (tests and scripts parse these lines; the live display prints the same ones)."""
+    extra = f" - {rec['error']}" if rec.get("error") else ""
+    return f"  [{rec['status']:>7}] {rec['seconds']:6.2f} s  {rec['key']}{extra}"
 
 
 def _report(ctx: Context, rec: dict) -> dict:
     if ctx.verbose:
-        status = rec["status"]
-        extra = f" - {rec['error']}" if rec.get("error") else ""
-        print(f"  [{status:>7}] {rec['seconds']:6.2f} s  {rec['key']}{extra}", flush=True)
+        print(task_line(rec), flush=True)
     return rec
+
+
+# --------------------------------------------------------------------------- explain (--dry-run)
+def _topological(tasks: dict[str, Task]) -> list[str]:
+    order, state = [], {}
+
+    def visit(k):
+        if state.get(k) == 2:
+            return
+        if state.get(k) == 1:
+            raise ValueError(f"the task graph has a cycle through {k}")
+        state[k] = 1
+        for d in tasks[k].deps:
+            if d in tasks:
+                visit(d)
+        state[k] = 2
+        order.append(k)
+
+    for k in tasks:
+        visit(k)
+    return order
+
+
+def _changes(old: dict, new: dict, what: str) -> list[str]:
+    out = []
+    for k in sorted(set(old) | set(new)):
+        if k not in old:
+            out.append(f"{what} {k} is new")
+        elif k not in new:
+            out.append(f"{what} {k} is no longer one")
+        elif old[k] != new[k]:
+            out.append(f"{what} {k} changed" if what == "input file" or new[k] != "<missing>"
+                       else f"{what} {k} is missing")
+    return out
+
+
+def explain(ctx: Context, tasks: dict[str, Task]) -> dict[str, dict]:
+    """What a run would do, without running anything: per task (in dependency order) ``status``
+    (``run`` or ``cached``), ``reasons`` (why it is not cached: ``--force``, never ran or its
+    last run failed / was interrupted, the code version, its config slice, an input file, an
+    upstream task that reruns or changed, a missing / altered output) and the ``seconds`` its
+    last run took (``None`` when unknown). Fingerprints are computed as the run would (upstream
+    ones from their inputs, so the prediction is exact unless a task fails)."""
+    out: dict[str, dict] = {}
+    fps: dict[str, str] = {}
+    for key in _topological(tasks):
+        task = tasks[key]
+        parts = fingerprint_parts(task, [{"key": d, "fingerprint": fps.get(d)} for d in task.deps])
+        fps[key] = fp = fingerprint_of(task, parts)
+        rec = _read_record(_manifest_path(ctx, key))
+        reasons: list[str] = []
+        rerun_up = [d for d in task.deps if out.get(d, {}).get("status") == "run"]
+        if ctx.force:
+            reasons.append("--force")
+        elif not rec:
+            reasons.append("no record of a successful run (never ran, failed, or was interrupted)")
+        elif rec.get("fingerprint") != fp:
+            old = rec.get("parts")
+            if rec.get("code") not in (None, parts["code"]):
+                reasons.append(f"code version changed ({rec.get('code')} → {parts['code']})")
+            if old:
+                if old.get("params") != recorded_parts(parts)["params"]:
+                    reasons.append("its config slice changed")
+                reasons += _changes(old.get("inputs") or {}, parts["inputs"], "input file")
+                reasons += [f"upstream task {d} reruns" for d in rerun_up]
+                before = {d: f for d, f in old.get("upstream") or []}
+                changed_up = [d for d, f in parts["upstream"] if d not in rerun_up and before.get(d) != f]
+                reasons += [f"upstream task {d} changed" for d in changed_up]
+            elif rerun_up:
+                reasons += [f"upstream task {d} reruns" for d in rerun_up]
+            if not reasons:
+                reasons.append("fingerprint changed (its record keeps no details)")
+        if rec and not ctx.force:
+            problem = output_problem(rec.get("outputs") or [], _checked_outputs(task, rec.get("outputs") or []))
+            if problem:
+                reasons.append(problem)
+        out[key] = {"key": key, "kind": task.kind, "status": "run" if reasons else "cached",
+                    "reasons": reasons, "seconds": rec.get("seconds"), "fingerprint": fp}
+    return out
+
+
+def has_record(ctx: Context, key: str) -> bool:
+    """Whether a successful run of ``key`` is recorded (it may still rerun if its inputs changed)."""
+    return _manifest_path(ctx, key).is_file()
+
+
+def last_seconds(ctx: Context, tasks: dict[str, Task]) -> dict[str, float]:
+    """How long each task's last successful run took (from its manifest record; for the ETA)."""
+    out = {}
+    for key in tasks:
+        s = _read_record(_manifest_path(ctx, key)).get("seconds")
+        if isinstance(s, (int, float)):
+            out[key] = float(s)
+    return out
 
 
 # --------------------------------------------------------------------------- running
@@ -198,8 +338,11 @@ def limit_worker_threads() -> None:
     threadpool_limits(1)
 
 
-def run_graph(ctx: Context, tasks: dict[str, Task], scheduler: str = "threads", workers: int | None = None) -> dict[str, dict]:
-    """Run every task on the chosen scheduler; returns ``{key: result record}``."""
+def run_graph(ctx: Context, tasks: dict[str, Task], scheduler: str = "threads", workers: int | None = None,
+              progress=None) -> dict[str, dict]:
+    """Run every task on the chosen scheduler; returns ``{key: result record}``. ``progress``:
+    an object with ``started(key)`` and ``finished(record)`` (:class:`pipeline.dag.progress.Progress`),
+    called in this process as tasks start and end (on a dask cluster: as results arrive)."""
     missing = {d for t in tasks.values() for d in t.deps if d not in tasks}
     if missing:
         raise ValueError(f"tasks depend on unknown tasks: {sorted(missing)}")
@@ -218,7 +361,14 @@ def run_graph(ctx: Context, tasks: dict[str, Task], scheduler: str = "threads", 
             address = scheduler
         with Client(address) as client:
             client.run(limit_worker_threads)
-            values = client.get(graph, keys)
+            if progress is None:
+                values = client.get(graph, keys)
+            else:
+                from distributed import as_completed
+                futures = client.get(graph, keys, sync=False)
+                for f in as_completed(futures):
+                    progress.finished(f.result())
+                values = [f.result() for f in futures]
         if cluster is not None:
             cluster.close()
     else:
@@ -233,7 +383,19 @@ def run_graph(ctx: Context, tasks: dict[str, Task], scheduler: str = "threads", 
                 raise InputError(f"unknown scheduler '{scheduler}'",
                                  expected="sync, threads, processes, local-cluster or tcp://host:port")
         kw = {"num_workers": workers} if workers and scheduler in ("threads", "processes") else {}
-        values = get(graph, keys, **kw)
+        if progress is None:
+            values = get(graph, keys, **kw)
+        else:
+            from dask.callbacks import Callback
+
+            def pretask(key, dsk, state):
+                progress.started(key)
+
+            def posttask(key, result, dsk, state, worker_id):
+                progress.finished(result)
+
+            with Callback(pretask=pretask, posttask=posttask):
+                values = get(graph, keys, **kw)
     return dict(zip(keys, values))
 
 

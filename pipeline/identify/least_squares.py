@@ -49,6 +49,7 @@ class Measurements:
     socket: np.ndarray | None = None                # (N,) socket index of each sample
     socket_names: tuple[str, ...] = ()
     distances: tuple[tuple[int, int, float], ...] = ()   # (socket a, socket b, metres)
+    rotations: np.ndarray | None = None             # (N, 3, 3) mocap: tool-body rotations, NaN = none (e_R [4.4])
 
     @property
     def kind(self) -> str:
@@ -57,7 +58,8 @@ class Measurements:
     def subset(self, idx: np.ndarray) -> "Measurements":
         return Measurements(self.q[idx], None if self.points is None else self.points[idx],
                             None if self.socket is None else self.socket[idx],
-                            self.socket_names, self.distances)
+                            self.socket_names, self.distances,
+                            None if self.rotations is None else self.rotations[idx])
 
 
 @dataclass
@@ -127,7 +129,7 @@ class _Problem:
     :mod:`pipeline.kinematics.gravity`)."""
 
     def __init__(self, start: RobotModel, meas: Measurements, point_sigma: float, distance_sigma: float,
-                 compliance: tuple[np.ndarray, np.ndarray] | None = None):
+                 compliance: tuple[np.ndarray, np.ndarray] | None = None, rotation_sigma: float | None = None):
         self.start, self.meas = start, meas
         self.Pm = len(start.parameter_names())
         joints, tau = compliance if compliance is not None else (np.zeros(0, int), np.zeros((len(meas.q), 0)))
@@ -138,6 +140,10 @@ class _Problem:
         self.P = len(self.names)
         self.x_model0 = np.concatenate([start.parameter_vector(), np.zeros(len(self.cj))])
         self.ws, self.wd = 1.0 / point_sigma, 1.0 / distance_sigma
+        # orientation rows e_R/σ_R [4.4] (pipeline.identify.orientation), mocap data only
+        self.rotation_sigma = rotation_sigma if meas.rotations is not None else None
+        if self.rotation_sigma is not None and (meas.kind != "mocap" or len(self.cj)):
+            raise ValueError("orientation residuals need mocap points and no joint compliance")
         if meas.kind == "mocap":
             self.mask = np.isfinite(meas.points).all(axis=-1)           # (N, k)
             self.S = 0
@@ -189,6 +195,10 @@ class _Problem:
         if self.meas.kind == "mocap":
             r = (p - self.meas.points)[self.mask].reshape(-1) * self.ws
             Jf = J[self.mask].reshape(-1, self.P) * self.ws
+            if self.rotation_sigma is not None:
+                from pipeline.identify.orientation import orientation_residuals
+                r_rot, J_rot, _ = orientation_residuals(model, q, self.meas.rotations, self.rotation_sigma)
+                r, Jf = np.concatenate([r, r_rot]), np.vstack([Jf, J_rot])
         else:
             s = self.meas.socket
             N = len(s)
@@ -280,11 +290,11 @@ def _analyse_at(prob: "_Problem", full: np.ndarray, names, forced, rtol) -> Iden
 
 def prepare(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bool = False,
             rtol: float = RTOL, point_sigma: float = 1e-4, distance_sigma: float = 1e-5,
-            socket_init: np.ndarray | None = None, compliance=None):
+            socket_init: np.ndarray | None = None, compliance=None, rotation_sigma: float | None = None):
     """The problem, its starting vector (model ‖ compliances ‖ sockets) and the
     identifiability analysis at the start: which parameters are estimated and which are fixed,
     and why (METHOD.md §5). ``compliance``: ``(joints, torques)`` of :class:`_Problem`."""
-    prob = _Problem(start, meas, point_sigma, distance_sigma, compliance)
+    prob = _Problem(start, meas, point_sigma, distance_sigma, compliance, rotation_sigma)
     names = prob.names
     S = prob.S
     sockets0 = (socket_init if socket_init is not None else nominal_socket_centres(start, meas)) if S else np.zeros((0, 3))
@@ -299,7 +309,8 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
              distance_sigma: float = 1e-5, max_nfev: int = 200, method: str | None = None,
              rtol: float = RTOL, socket_init: np.ndarray | None = None,
              refine: bool = True, prior: dict[str, float] | None = None,
-             register: str = "auto", compliance=None, compliance_joints=None) -> Identification:
+             register: str = "auto", compliance=None, compliance_joints=None,
+             rotation_sigma: float = np.radians(0.05)) -> Identification:
     """Least-squares identification of the identifiable parameters [4.5].
 
     ``start``: the starting (nominal) model, also the values of fixed parameters. ``fix``:
@@ -323,6 +334,10 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     registered model is then ``res.start`` (the "nominal" the identified model is compared to;
     its DH parameters are the given ones) and ``res.start_from`` says so.
 
+    ``rotation_sigma`` (rad): the 1σ of a measured orientation, when ``meas.rotations`` is given
+    (mocap with a tool rigid body): each sample adds ``e_R/σ_R`` [4.4] to the residuals, the
+    body's unknown rotation on the flange eliminated (:mod:`pipeline.identify.orientation`).
+
     ``compliance``: :class:`pipeline.kinematics.gravity.Inertials` — identify the joint
     compliances ``c_i ≥ 0`` (rad/N·m) of ``q_eff = q + c·τ(q)`` with the geometry (METHOD.md §5
     "Non-geometric errors"); τ, the gravity load torques, are computed once with the start
@@ -343,6 +358,15 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
         if unknown or bad:
             raise ValueError(f"prior: unknown parameters {unknown}" if unknown else
                              f"prior: every 1σ must be a positive number, got {bad}")
+    if compliance is not None:
+        start = start.replace(compliance=None)          # identified afresh
+    elif start.compliance is not None and np.any(start.compliance):
+        # a compliant start: its compliance is held — FK of the joints it makes effective (FK
+        # itself is rigid, so the Jacobians below count the deflection once)
+        from dataclasses import replace as _replace
+
+        from pipeline.kinematics.gravity import effective_joints
+        meas = _replace(meas, q=effective_joints(start, meas.q))
     start, start_from = _registered_start(start, meas, fix, identify_base, register)
     comp = None
     if compliance is not None:
@@ -351,7 +375,7 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
         comp = (joints, gravity_torques(start, meas.q, compliance)[:, joints])
     prob, full0, ident = prepare(start, meas, fix=fix, identify_base=identify_base, rtol=rtol,
                                  point_sigma=point_sigma, distance_sigma=distance_sigma,
-                                 socket_init=socket_init, compliance=comp)
+                                 socket_init=socket_init, compliance=comp, rotation_sigma=rotation_sigma)
     names = prob.names
     S = prob.S
     r0, _ = prob.evaluate(full0)
@@ -424,6 +448,11 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
 
     xm, c = prob.split(full)
     model = start.with_parameter_vector(xm[: prob.Pm])
+    if compliance is not None:
+        from pipeline.kinematics.gravity import with_compliance
+        c_all = np.zeros(start.n_joints)
+        c_all[prob.cj] = np.maximum(xm[prob.Pm:], 0.0)
+        model = with_compliance(model, c_all, compliance)
     std: dict[str, float | None] = {nm: None for nm in names[: prob.Pm]}
     comp_value, comp_std = np.zeros(start.n_joints), np.full(start.n_joints, np.nan)
     comp_value[prob.cj] = xm[prob.Pm:]

@@ -1,5 +1,6 @@
-"""Validation (METHOD.md §6): per-sample position errors ‖e_p‖ [4.3] and the statistics of the
-thesis tables.
+"""Validation (METHOD.md §6): per-sample position errors ‖e_p‖ [4.3], orientation errors
+‖e_R‖ [4.4] where the measurement has an orientation (a tool rigid body), and the statistics of
+the thesis tables.
 
 Layering inside :mod:`pipeline.identify`: validation sits above the least-squares
 identification (it refits tool points with it, :func:`scored_model`); what both need — the
@@ -9,18 +10,24 @@ from __future__ import annotations
 
 import numpy as np
 
+from scipy.spatial.transform import Rotation
+
 from pipeline.geometry import fit_rigid_transform
 from pipeline.identify.least_squares import Measurements, identify
 from pipeline.identify.sockets import socket_centres
 from pipeline.kinematics import tool_points
+from pipeline.kinematics.fk import fk_last
+from pipeline.kinematics.gravity import effective_joints
 from pipeline.kinematics.model import RobotModel
 
-__all__ = ["predicted_points", "mocap_errors", "scored_model", "closed_chain_errors", "socket_centres",
+__all__ = ["predicted_points", "mocap_errors", "scored_model", "scored_sphere_model", "orientation_errors", "closed_chain_errors", "socket_centres",
            "distance_errors", "error_stats", "repetition_stats", "joint_coverage"]
 
 
 def predicted_points(model: RobotModel, q: np.ndarray) -> np.ndarray:
-    p = tool_points(model, q)
+    """``(N, k, 3)`` tool points of ``model`` at the joint positions ``q`` — at the effective
+    joints of a compliant model (:func:`pipeline.kinematics.gravity.effective_joints`)."""
+    p = tool_points(model, effective_joints(model, q))
     return p.reshape(len(q), -1, 3)
 
 
@@ -46,6 +53,49 @@ def scored_model(model: RobotModel, q: np.ndarray, meas: np.ndarray, align: bool
         fix = [nm for nm in model.parameter_names() if not nm.startswith("tool") and not (align and nm.startswith("base_"))]
         model = identify(model, Measurements(q, points=meas), fix=fix, identify_base=align).model
     return model
+
+
+def orientation_errors(model: RobotModel, q: np.ndarray, R_meas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(N,)`` orientation errors ‖e_R‖ = ‖log(R̂ Rᵀ)‖ [4.4] (rad) of the measured tool-body
+    rotations ``R_meas`` ``(N, 3, 3)`` (in the model's world frame; NaN = none) against the
+    model's, and the body's rotation in the last joint frame ``R_n_body`` ``(3, 3)``.
+
+    The body's orientation on the flange is not part of the kinematic model (Motive's rigid
+    body axes are arbitrary), so it is fitted first, as the tool offset is for positions:
+    ``R̂_i = R_world_n(q_i) · R_n_body`` with ``R_n_body`` the chordal mean of
+    ``R_world_n(q_i)ᵀ R_i`` — the least-squares solution of ``Σ‖R_world_n,i X − R_i‖_F²``
+    (:meth:`scipy.spatial.transform.Rotation.mean`). NaN when no sample has an orientation."""
+    R_meas = np.asarray(R_meas, float)
+    R_n = fk_last(model, effective_joints(model, q))[:, :3, :3]
+    ok = np.isfinite(R_meas).all(axis=(1, 2))
+    out = np.full(len(R_meas), np.nan)
+    if not ok.any():
+        return out, np.full((3, 3), np.nan)
+    X = Rotation.from_matrix(np.swapaxes(R_n[ok], 1, 2) @ R_meas[ok]).mean().as_matrix()
+    E = R_n[ok] @ X @ np.swapaxes(R_meas[ok], 1, 2)
+    out[ok] = Rotation.from_matrix(E).magnitude()
+    return out, X
+
+
+MAX_TOOL_FIT_SAMPLES = 2000    # samples of a sphere set its ball-offset fit uses (evenly spaced)
+
+
+def scored_sphere_model(model: RobotModel, q: np.ndarray, fit_tool: bool = False,
+                        max_samples: int = MAX_TOOL_FIT_SAMPLES) -> RobotModel:
+    """The model a validation scores on one socket's joint samples ``q`` (a sphere set,
+    METHOD.md §6, thesis Table 4.4): its first tool point is the ball. ``fit_tool``: the ball
+    offset (3 coordinates in the last joint frame) fitted first — the closed-chain objective
+    [4.5] with every robot parameter fixed and the socket centre a nuisance — for a model
+    calibrated with another tool (a mocap marker body), exactly as :func:`scored_model` fits
+    the tool on mocap sets: the score is then the robot's, not the unknown ball offset's. The
+    fit uses at most ``max_samples`` evenly spaced samples (1 kHz logs are highly redundant)."""
+    model = model.with_tool_points(model.tool_points[:1])
+    if not fit_tool:
+        return model
+    q = np.asarray(q, float)
+    sub = q[np.unique(np.linspace(0, len(q) - 1, min(len(q), max_samples)).round().astype(int))]
+    fix = [nm for nm in model.parameter_names() if not nm.startswith("tool")]
+    return identify(model, Measurements(sub, socket=np.zeros(len(sub), int)), fix=fix, refine=False).model
 
 
 def _registered(model: RobotModel, q: np.ndarray, meas: np.ndarray) -> RobotModel:

@@ -14,7 +14,8 @@ from pipeline.io.files import atomic_write_text
 from pipeline.kinematics.dh import convert
 from pipeline.kinematics.model import BASE_KEYS, DH_KEYS, RobotModel
 from pipeline.io.urdf import model_from_urdf, to_urdf
-from pipeline.kinematics.serial_chain import dh_to_joint_frames, transform_inertials
+from pipeline.kinematics.gravity import G
+from pipeline.kinematics.serial_chain import dh_to_joint_frames, joint_frames, transform_inertials
 
 
 def model_from_spec(spec: ModelFile, path: str | Path) -> RobotModel:
@@ -55,6 +56,43 @@ def model_from_spec(spec: ModelFile, path: str | Path) -> RobotModel:
     R = model.T_world_base[:3, :3]
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
         raise InputError("T_world_base rotation block is not orthonormal", file=path, key="T_world_base")
+    return _with_compliance_inputs(model, spec, path)
+
+
+def _with_compliance_inputs(model: RobotModel, spec: ModelFile, path: Path) -> RobotModel:
+    """``inertials:`` (world frame at q = 0 → joint frames F_i, overriding the URDF's / the
+    joints'), ``payload:``, ``gravity:`` (base frame; default −z of the file's world frame when
+    the model has inertials) and ``compliance:`` of a robot config / model.yaml."""
+    n = model.n_joints
+    if spec.inertials:
+        unknown = sorted(set(spec.inertials) - set(model.joint_names))
+        if unknown:
+            raise InputError(f"inertials for unknown joints {unknown}", file=path, key="inertials",
+                             expected=f"joint names among {list(model.joint_names)}")
+        X = np.full((n, 10), np.nan) if model.inertials is None else np.array(model.inertials, float)
+        F, _ = joint_frames(model)
+        for i, nm in enumerate(model.joint_names):
+            b = spec.inertials.get(nm)
+            if b is not None:
+                Fi = np.linalg.inv(F[i])
+                X[i] = np.nan
+                X[i, 0], X[i, 1:4] = b.mass, Fi[:3, :3] @ np.array(b.com) + Fi[:3, 3]
+        model = model.replace(inertials=X)
+    if spec.payload is not None:
+        model = model.replace(payload=[spec.payload.mass, *spec.payload.com])
+    if spec.gravity is not None:
+        model = model.replace(gravity=np.array(spec.gravity, float))
+    elif model.inertials is not None or model.payload is not None:
+        model = model.replace(gravity=model.T_world_base[:3, :3].T @ np.array([0.0, 0.0, -G]))
+    if spec.compliance is not None:
+        c = np.array(spec.compliance, float)
+        if c.shape != (n,) or not (np.isfinite(c).all() and (c >= 0).all()):
+            raise InputError(f"compliance: {c.size} values {c.tolist()}", file=path, key="compliance",
+                             expected=f"{n} joint compliances ≥ 0 (rad/N·m)")
+        model = model.replace(compliance=c)
+        if model.inertials is None and model.payload is None:
+            raise InputError("compliance without inertials: the gravity torques are unknown", file=path,
+                             key="inertials", expected="URDF <inertial>s, joints' inertial: or inertials:")
     return model
 
 
@@ -73,8 +111,8 @@ def _with_inertials(model: RobotModel, joints) -> RobotModel:
 
 
 def load_model(name_or_path: str | Path, catalog: Catalog | None = None) -> RobotModel:
-    """A robot by name (``configs/robots/<name>.yaml`` of the project) or any robot YAML /
-    model.yaml path."""
+    """A robot by name (the project's ``configs/robots/<name>.yaml``, else the packaged one,
+    :meth:`Catalog.robot_config`) or any robot YAML / model.yaml path."""
     path = (catalog or Catalog.default()).robot_config(name_or_path)
     return model_from_spec(load_yaml(ModelFile, path), path)
 
@@ -121,14 +159,41 @@ def model_to_dict(model: RobotModel, std: dict[str, float | None] | None = None,
            "tool_points": [[float(v) for v in p] for p in model.tool_points],
            "tool_frame": [[float(v) for v in r] for r in model.T_last_tool],
            "T_world_base": [[float(v) for v in r] for r in model.T_world_base]}
+    out.update(_compliance_dict(model))
     if std is not None:
         g = std.get
         out["std"] = {
             "joints": [{k: g(f"{k}{i + 1}") for k in DH_KEYS} for i in range(model.n_joints)],
             "tool_points": [[g(f"tool{j + 1}_{c}") for c in "xyz"] for j in range(model.n_tool_points)],
             "T_world_base": {k: g(f"base_{k}") for k in BASE_KEYS}}
+        if model.compliance is not None:
+            cs = [g(f"c{i + 1}") for i in range(model.n_joints)]
+            out["std"]["compliance"] = [float(v) if v is not None and np.isfinite(v) else None for v in cs]
     if source is not None:
         out["source"] = source
+    return out
+
+
+def _compliance_dict(model: RobotModel) -> dict:
+    """``compliance`` (rad/N·m), ``gravity`` (m/s², base frame), ``payload`` and the bodies
+    whose inertia tensor is unknown (``inertials:``, mass and centre in the world frame at
+    q = 0) — what FK needs to recompute the gravity torques of a compliant model."""
+    out = {}
+    if model.inertials is not None:
+        X = np.asarray(model.inertials, float)
+        partial = np.isfinite(X[:, :4]).all(axis=1) & ~np.isfinite(X).all(axis=1)
+        if partial.any():
+            F, _ = joint_frames(model)
+            out["inertials"] = {
+                model.joint_names[i]: {"mass": _num(X[i, 0]),
+                                       "com": [_num(v) for v in F[i, :3, :3] @ X[i, 1:4] + F[i, :3, 3]]}
+                for i in np.flatnonzero(partial)}
+    if model.payload is not None:
+        out["payload"] = {"mass": _num(model.payload[0]), "com": [_num(v) for v in model.payload[1:]]}
+    if model.gravity is not None and (model.inertials is not None or model.payload is not None):
+        out["gravity"] = [_num(v) for v in model.gravity]
+    if model.compliance is not None:
+        out["compliance"] = [_num(v) for v in model.compliance]
     return out
 
 

@@ -565,9 +565,14 @@ def _check_units(path: Path, block, meta: dict, positions: list[tuple[str, np.nd
 
 
 def _quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton product ``p ⊗ q`` for (x, y, z, w) quaternions, broadcasting; NaN propagates."""
-    pv, pw = p[..., :3], p[..., 3:]
-    qv, qw = q[..., :3], q[..., 3:]
-    v = pw * qv + qw * pv + np.cross(pv, qv)
-    w = pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)
-    return np.concatenate([v, w], axis=-1)
+    """``p ⊗ q`` for one (x, y, z, w) quaternion ``p`` and rows ``q`` ``(N, 4)``: the rotation
+    ``p`` after ``q`` (scipy ``Rotation`` composition, unit quaternions, the Hamilton product's
+    sign); rows of ``q`` that are NaN or zero (untracked frames) give NaN."""
+    from scipy.spatial.transform import Rotation
+
+    q = np.asarray(q, dtype=float)
+    out = np.full(q.shape, np.nan)
+    ok = np.isfinite(q).all(axis=-1) & (np.linalg.norm(np.nan_to_num(q), axis=-1) > 0)
+    if ok.any():
+        out[ok] = (Rotation.from_quat(p) * Rotation.from_quat(q[ok])).as_quat()
+    return out

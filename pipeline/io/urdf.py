@@ -109,10 +109,74 @@ def parse_urdf(path: str | Path) -> dict[str, ChainJoint]:
 def model_from_urdf(path: str | Path, base_link: str, tip_link: str, name: str | None = None,
                     convention: str = "standard_dh") -> RobotModel:
     """DH model of the URDF chain ``base_link → tip_link`` with FK equal to the URDF's."""
-    ch = chain(parse_urdf(path), base_link, tip_link, file=path)
+    joints = parse_urdf(path)
+    ch = chain(joints, base_link, tip_link, file=path)
     if all(j.type == "fixed" for j in ch):
         raise InputError(f"chain '{base_link}' → '{tip_link}' has no moving joint", file=path)
-    return model_from_chain(ch, name or Path(path).stem, convention)
+    model = model_from_chain(ch, name or Path(path).stem, convention)
+    inertials = chain_inertials(path, joints, base_link, model)
+    if inertials is None:
+        return model
+    # gravity −z of the URDF's root link, in the base frame (DH frame 0)
+    from pipeline.kinematics.gravity import G
+    return model.replace(inertials=inertials, gravity=model.T_world_base[:3, :3].T @ np.array([0.0, 0.0, -G]))
+
+
+def link_inertials(path: str | Path) -> dict[str, np.ndarray]:
+    """Every link's ``<inertial>`` as ``(mass, com xyz, ixx ixy ixz iyy iyz izz)`` in the link
+    frame (the inertial origin's rotation applied to the tensor); massless links left out."""
+    path = Path(path)
+    out = {}
+    for link in _root(path).findall("link"):
+        el = link.find("inertial")
+        if el is None:
+            continue
+        name = link.get("name", "?")
+        where = f"link '{name}' inertial"
+        m = el.find("mass")
+        mass = 0.0 if m is None else _attr_float(m, "value", 0.0, f"{where} mass", path)
+        if not mass > 0:
+            continue
+        o = el.find("origin")
+        T = origin_transform(_floats(o.get("xyz") if o is not None else None, 3, [0, 0, 0], f"{where} origin xyz", path),
+                             _floats(o.get("rpy") if o is not None else None, 3, [0, 0, 0], f"{where} origin rpy", path))
+        it = el.find("inertia")
+        keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+        i6 = np.array([_attr_float(it, k, 0.0, f"{where} inertia", path) if it is not None else np.nan for k in keys])
+        I = np.array([[i6[0], i6[1], i6[2]], [i6[1], i6[3], i6[4]], [i6[2], i6[4], i6[5]]])
+        I = T[:3, :3] @ I @ T[:3, :3].T
+        out[name] = np.array([mass, *T[:3, 3], I[0, 0], I[0, 1], I[0, 2], I[1, 1], I[1, 2], I[2, 2]])
+    return out
+
+
+def chain_inertials(path, joints: dict[str, ChainJoint], base_link: str, model: RobotModel) -> np.ndarray | None:
+    """``RobotModel.inertials`` (joint frames F_i) of the URDF chain: each link's
+    ``<inertial>`` goes, at q = 0, to the nearest moving joint of the chain above it (links fixed
+    to it, grippers, tools and other branches it carries included: :func:`lump_inertials`);
+    links the chain does not move are left out. ``None`` when no link has one."""
+    from pipeline.kinematics.gravity import lump_inertials
+    from pipeline.kinematics.serial_chain import joint_frames, transform_inertials
+
+    links = link_inertials(path)
+    names = list(model.joint_names)
+    rows, owner = [], []
+    for link, x in links.items():
+        T, own, name = np.eye(4), None, link
+        while name != base_link and name in joints:
+            j = joints[name]
+            if own is None and j.name in names:
+                own = names.index(j.name)
+            T = j.origin @ T
+            name = j.parent
+        if name != base_link or own is None:
+            continue
+        rows.append(transform_inertials(x[None], T[None])[0])
+        owner.append(own)
+    if not rows:
+        return None
+    X = lump_inertials(np.array(rows), owner, model.n_joints)      # base link frame, q = 0
+    F, _ = joint_frames(model)                                      # F_i in the base link (world)
+    return transform_inertials(X, np.linalg.inv(F))
 
 
 # --------------------------------------------------------------------------- export

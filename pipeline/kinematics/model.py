@@ -58,6 +58,14 @@ class RobotModel:
     #: (:func:`pipeline.kinematics.serial_chain.joint_frames`; a NaN row: not given); for URDF
     #: export only, ``None`` when no joint has one
     inertials: np.ndarray | None = None
+    #: ``(n,)`` joint compliances c_i ≥ 0 (rad/N·m; m/N prismatic): the joints read
+    #: ``q + c·τ(q)`` under the gravity torques τ of ``inertials`` (+ ``payload``), METHOD.md §5
+    #: "Non-geometric errors" (:func:`pipeline.kinematics.gravity.effective_joints`). ``None``: rigid
+    compliance: np.ndarray | None = None
+    #: ``(3,)`` gravity (m/s²) in the base frame (DH frame 0) for the compliance; ``None``: −z·g
+    gravity: np.ndarray | None = None
+    #: ``(4,)`` tool payload for the compliance: mass (kg) and centre of mass (m, last joint frame n)
+    payload: np.ndarray | None = None
 
     def __post_init__(self):
         n = len(self.joint_names)
@@ -80,6 +88,15 @@ class RobotModel:
             set_(self, "effort", _frozen(self.effort, (n,)))
         if self.inertials is not None:
             set_(self, "inertials", _frozen(self.inertials, (n, 10)))
+        if self.compliance is not None:
+            c = _frozen(self.compliance, (n,))
+            if not (np.isfinite(c).all() and (c >= 0).all()):
+                raise ValueError(f"compliance: expected {n} finite values ≥ 0, got {c.tolist()}")
+            set_(self, "compliance", c)
+        if self.gravity is not None:
+            set_(self, "gravity", _frozen(self.gravity, (3,)))
+        if self.payload is not None:
+            set_(self, "payload", _frozen(self.payload, (4,)))
         tp = _frozen(self.tool_points)
         if tp.ndim == 1:
             tp = _frozen(tp, (1, 3))

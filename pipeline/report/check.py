@@ -143,6 +143,10 @@ def clock_doubts(res, t_mocap: np.ndarray, t_robot: np.ndarray) -> list[str]:
     return out
 
 
+#: below this many samples (static postures) a dataset is small: ``pipeline check`` suggests ``select: cv``
+SMALL_DATASET_SAMPLES = 200
+
+
 def check_dataset(catalog, cfg, name: str, out_dir: Path) -> tuple[list[str], list[str]]:
     """Pooled joint coverage of a dataset's sessions against the measured threshold."""
     spec = cfg.datasets[name]
@@ -161,6 +165,11 @@ def check_dataset(catalog, cfg, name: str, out_dir: Path) -> tuple[list[str], li
         warns.append("with this coverage the fit may follow the noise: record more motion, or give the dataset "
                      "a prior around nominal (`prior: {length: <m>, angle: <rad>}`, the robot's tolerances; "
                      "README, Prior)")
+    if spec.method in ("closed_chain", "mocap") and spec.select is None and len(q) < SMALL_DATASET_SAMPLES:
+        warns.append(f"a small data set ({len(q)} samples / postures, fewer than {SMALL_DATASET_SAMPLES}): how many "
+                     "parameters it supports is an empirical question — let cross-validation on these training "
+                     "data choose the model (`select: cv`: registration only / joint offsets / full / + joint "
+                     "compliance / prior strengths; README, Model selection)")
     lines += ["## Warnings", ""] + ([f"- {w}" for w in warns] or ["- none"])
     return lines, warns
 

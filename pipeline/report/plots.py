@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -52,6 +53,56 @@ def _draw(fn, args) -> float:
     return time.perf_counter() - t0
 
 
+_WARM: list = []                 # worker processes started ahead of a Renderer (:func:`prestart`)
+_WARM_LOCK = threading.Lock()
+
+
+def default_workers() -> int:
+    env = os.environ.get("PIPELINE_PLOT_WORKERS")
+    return int(env) if env not in (None, "") else min(MAX_WORKERS, _usable_cpus())
+
+
+def prestart(workers: int | None = None) -> int:
+    """Start the figure workers now, so that their Python and matplotlib start-up (~0.35 s each)
+    overlaps the rest of a run instead of delaying the report; the next :class:`Renderer` of
+    this process takes them. ``pipeline run`` calls it when its report task will run for
+    sure (no record of it yet, or ``--force``). Returns how many are waiting."""
+    workers = default_workers() if workers is None else workers
+    with _WARM_LOCK:
+        while len(_WARM) < (workers if workers >= 2 else 0):
+            proc = _start_worker()
+            if proc is None:
+                break
+            _WARM.append(proc)
+        return len(_WARM)
+
+
+def release_prestarted() -> None:
+    """Stop the prestarted workers no Renderer took (their report task was cached)."""
+    with _WARM_LOCK:
+        procs, _WARM[:] = list(_WARM), []
+    for proc in procs:
+        Renderer._close(proc)
+
+
+def _take_prestarted():
+    with _WARM_LOCK:
+        return _WARM.pop(0) if _WARM else None
+
+
+def job_digest(fn, args) -> str:
+    """What a figure job draws: the function, its arguments but the output path (the last), and
+    the code version — equal digests draw identical PNGs."""
+    import hashlib
+    import pickle
+
+    from pipeline.dag.runner import code_version
+
+    blob = pickle.dumps((getattr(fn, "__module__", ""), getattr(fn, "__qualname__", repr(fn)), args[:-1],
+                         code_version()), protocol=4)
+    return hashlib.sha256(blob).hexdigest()
+
+
 class Renderer:
     """Draws figure jobs ``(key, fn, *args)`` — ``fn`` a figure function of this module, the
     output path its last argument — in worker processes while the caller goes on gathering data.
@@ -65,34 +116,62 @@ class Renderer:
     CPUs, with ``PIPELINE_PLOT_WORKERS=0`` or when no worker starts, the jobs are drawn in this
     process. A job that raises yields its error message; a job whose worker dies while drawing
     it is reported so (not retried here: it could take this process down too) and the other
-    jobs go on."""
+    jobs go on.
 
-    def __init__(self, workers: int | None = None):
+    Workers are started at the first job that must be drawn (or taken from :func:`prestart`).
+    ``state`` (a JSON file): figures only for what changed — a job whose :func:`job_digest` and
+    output file (sha256) are those recorded there by the last Renderer is not drawn again
+    (``unchanged`` lists their keys); the file is rewritten by :meth:`results`. ``reuse=False``
+    draws every job but still records them (``pipeline run --force``)."""
+
+    def __init__(self, workers: int | None = None, state: str | Path | None = None, reuse: bool = True):
         import queue
-        import threading
 
-        env = os.environ.get("PIPELINE_PLOT_WORKERS")
-        if workers is None:
-            workers = int(env) if env not in (None, "") else min(MAX_WORKERS, _usable_cpus())
+        self.workers = default_workers() if workers is None else workers
         self.jobs: queue.Queue = queue.Queue()
         self.results_: dict = {}
         self.local: list = []
         self.lock = threading.Lock()
         self.threads = []
-        for _ in range(workers if workers >= 2 else 0):
-            proc = _start_worker()
+        self.started = False
+        self.was_parallel = False
+        self.state = Path(state) if state is not None else None
+        self.previous = _read_state(self.state) if reuse else {}
+        self.recorded: dict[str, dict] = {}       # output path -> {"digest", "sha256"} of this run
+        self.digests: dict = {}                   # key -> (output path, digest) of the jobs sent
+        self.unchanged: list = []
+
+    def _start(self) -> None:
+        self.started = True
+        for _ in range(self.workers if self.workers >= 2 else 0):
+            proc = _take_prestarted() or _start_worker()
             if proc is None:
                 break
             t = threading.Thread(target=self._feed, args=(proc,), daemon=True)
             t.start()
             self.threads.append(t)
+        self.was_parallel = bool(self.threads)
 
     @property
     def parallel(self) -> bool:
+        """Whether jobs go to worker processes (starts them if no job did yet)."""
+        if not self.started:
+            self._start()
         return bool(self.threads)
 
     def submit(self, key, fn, *args) -> None:
         args = tuple(str(Path(a).resolve()) if isinstance(a, Path) else a for a in args)  # workers' cwd may differ
+        if self.state is not None and args:
+            out, digest = str(args[-1]), job_digest(fn, args)
+            old = self.previous.get(out)
+            if old and old.get("digest") == digest and _sha256(out) == old.get("sha256"):
+                self.recorded[out] = old
+                self.results_[key] = (None, 0.0)
+                self.unchanged.append(key)
+                return
+            self.digests[key] = (out, digest)
+        if not self.started:
+            self._start()
         if self.threads:
             self.jobs.put((key, fn, args))
         else:
@@ -153,6 +232,12 @@ class Renderer:
             except Exception as exc:  # noqa: BLE001 - one figure must not cost the report
                 self.results_[key] = (f"{type(exc).__name__}: {exc}", 0.0)
         out, self.results_, self.local = self.results_, {}, []
+        if self.state is not None:
+            for key, (path, digest) in self.digests.items():
+                if key in out and out[key][0] is None and Path(path).is_file():
+                    self.recorded[path] = {"digest": digest, "sha256": _sha256(path)}
+            _write_state(self.state, self.recorded)
+            self.digests = {}
         return out
 
     def close(self) -> None:
@@ -164,6 +249,36 @@ class Renderer:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _sha256(path) -> str | None:
+    import hashlib
+
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def _read_state(path: Path | None) -> dict:
+    import json
+
+    if path is None:
+        return {}
+    try:
+        data = json.loads(path.read_text())
+        return data if isinstance(data, dict) else {}
+    except (OSError, ValueError):
+        return {}
+
+
+def _write_state(path: Path, recorded: dict) -> None:
+    import json
+
+    from pipeline.io.files import atomic_write_text
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(recorded, indent=1, sort_keys=True))
 
 
 def _start_worker():
@@ -299,8 +414,8 @@ def sample_times(catalog, session: str, n: int) -> np.ndarray | None:
     return t - t[0]
 
 
-JOINT_SOURCES = {"sphere": ("joints", ""), "random": ("segment", "q."), "grid": ("segment", "q."),
-                 "circle": ("base", "q.")}
+JOINT_SOURCES = {"sphere": ("joints", ""), "random": ("segment", "q_"), "grid": ("segment", "q_"),
+                 "circle": ("base", "q_")}       # q_<joint>: pipeline.tasks.columns.joint_column
 
 
 def session_joints(catalog, session: str, names) -> np.ndarray:
@@ -315,7 +430,9 @@ def session_joints(catalog, session: str, names) -> np.ndarray:
     if kind == "static":
         return read_static_table(catalog, session)[0]
     stage, prefix = JOINT_SOURCES[kind]
-    cols = [prefix + nm for nm in names]
+    from pipeline.io.parquet import sql_name
+
+    cols = [sql_name(prefix + nm) if prefix else nm for nm in names]
     return pd.read_parquet(catalog.stage_file(session, stage), columns=cols).to_numpy()
 
 
@@ -581,6 +698,135 @@ def tool_path_plot(paths: dict, title: str, path) -> None:
             bottom.legend(loc="upper right")
         fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="upper right", ncols=3, frameon=False,
                    bbox_to_anchor=(0.99, 0.945))
+        fig.suptitle(title, x=0.02, ha="left")
+
+
+
+# --------------------------------------------------------------------------- thesis Fig. 3.3 and 3.9
+def base_sway(catalog, sessions: list[str]) -> dict | None:
+    """Thesis Fig. 3.3 data: per mocap session with a ``base.parquet``, the base frame's pose in
+    the mocap world over time relative to its session mean — ``dpos`` ``(N, 3)`` (m, the origin
+    of ``T_world_base`` minus its median) and ``tilt`` ``(N, 3)`` (rad, the rotation vector of
+    ``R_world_base · R̄ᵀ`` about the world axes, R̄ the chordal mean; x, y = tilt, z = yaw) —
+    from the ``T_<i><j>`` columns (``T_base_world`` per sample). ``None`` when no session has
+    base frames."""
+    from scipy.spatial.transform import Rotation
+
+    from pipeline.geometry import invert_transform
+    from pipeline.io.parquet import read_parquet
+
+    out = {}
+    for s in sessions:
+        f = catalog.stage_file(s, "base")
+        if not f.exists():
+            continue
+        df, _ = read_parquet(f)
+        cols = [f"T_{i}{j}" for i in range(4) for j in range(4)]
+        if not all(c in df for c in cols):
+            continue
+        T = df[cols].to_numpy(float).reshape(-1, 4, 4)
+        ok = np.isfinite(T).all(axis=(1, 2))
+        if ok.sum() < 2:
+            continue
+        T_wb = invert_transform(T[ok])
+        rot = Rotation.from_matrix(T_wb[:, :3, :3])
+        t = df["time"].to_numpy(float)[ok] if "time" in df else np.flatnonzero(ok).astype(float)
+        out[s] = {"t": t - t[0], "dpos": T_wb[:, :3, 3] - np.median(T_wb[:, :3, 3], axis=0),
+                  "tilt": (rot * rot.mean().inv()).as_rotvec()}
+    return {"sessions": out} if out else None
+
+
+def _parameter_unit(name: str) -> tuple[float, str] | None:
+    """Display scale and unit of a DH / tool parameter (mm, deg); ``None`` for base parameters."""
+    if name.startswith("base_"):
+        return None
+    return (np.degrees(1.0), "deg") if name.startswith(("alpha", "theta")) else (MM, "mm")
+
+
+def repetition_deviations(params) -> dict | None:
+    """Thesis Fig. 3.9 data from a ``<ds>_parameters.parquet`` table: per parameter identified
+    in at least one repetition model (``rep<k>`` rows), the repetitions' deviations from nominal
+    ``delta`` (NaN where that repetition fixed it) and 1σ ``std``, and the pooled model's Δ and
+    1σ; lengths in m, angles in rad. ``None`` without at least two repetition models."""
+    if params is None or len(params) == 0 or "model" not in params:
+        return None
+    reps = params[params["model"].astype(str).str.match(r"rep\d+$")]
+    labels = sorted(reps["model"].unique(), key=lambda m: int(m[3:]))
+    if len(labels) < 2:
+        return None
+    ident = reps[reps["status"] == "identified"]
+    names = [n for n in dict.fromkeys(params["parameter"]) if n in set(ident["parameter"]) and _parameter_unit(n)]
+    if not names:
+        return None
+    def table(col, frame):
+        t = frame[frame["status"] == "identified"].pivot_table(index="parameter", columns="model", values=col,
+                                                              aggfunc="first")
+        return t.reindex(index=names, columns=labels).to_numpy(float)
+    pooled = params[params["model"] == "pooled"].set_index("parameter")
+    get = (lambda col: np.array([float(pooled[col].get(n, np.nan)) if n in pooled.index and
+                                 pooled.loc[n, "status"] == "identified" else np.nan for n in names]))
+    return {"names": names, "reps": labels, "delta": table("delta", reps), "std": table("std", reps),
+            "pooled_delta": get("delta") if len(pooled) else np.full(len(names), np.nan),
+            "pooled_std": get("std") if len(pooled) else np.full(len(names), np.nan)}
+
+
+def base_sway_plot(sway: dict, title: str, path) -> None:
+    """Thesis Fig. 3.3: per session (columns), the base origin's displacement from its mean
+    (top, mm, world x/y/z) and the base frame's tilt about the world x and y axes and its yaw
+    (bottom, deg) over the session's time. Long series are drawn as binned mean + min–max band."""
+    sessions = list(sway["sessions"])
+    cols = len(sessions)
+    with figure(path, max(4.6, 3.8 * cols) + 2.6, 5.0, margins=(0.8, 2.15, 0.5, 0.75), gaps=(0.7, 0.35),
+                nrows=2, ncols=cols) as (fig, axes):
+        for c, s in enumerate(sessions):
+            d = sway["sessions"][s]
+            for i, axis in enumerate("xyz"):
+                for ax, y, lab in ((axes[0, c], d["dpos"][:, i] * MM, f"{axis}"),
+                                   (axes[1, c], np.degrees(d["tilt"][:, i]),
+                                    {"x": "tilt about x", "y": "tilt about y", "z": "yaw (about z)"}[axis])):
+                    series(ax, d["t"], y, GROUP_COLORS[i], lab, lw=0.8)
+                    ax.lines[-1].set_label(lab)          # the band is explained once, below
+            ptp = np.ptp(d["dpos"], axis=0) * MM
+            axes[0, c].set_title(f"{s}: peak-to-peak {ptp.max():.3f} mm", loc="left")
+            axes[1, c].set_xlabel("time in session [s]")
+            for ax in axes[:, c]:
+                ax.yaxis.set_major_locator(_locator(5))
+        axes[0, 0].set_ylabel("base origin − mean [mm]")
+        axes[1, 0].set_ylabel("base rotation − mean [deg]")
+        for ax in axes[:, -1]:
+            ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
+        fig.text(0.99, 0.02, "long series: binned mean, band min–max", ha="right", fontsize=7, color="0.3")
+        fig.suptitle(title, x=0.02, ha="left")
+
+
+def repetitions_plot(dev: dict, title: str, path) -> None:
+    """Thesis Fig. 3.9: per identified parameter, the box and whiskers of the repetition
+    models' deviations from nominal (box: quartiles, whiskers: range, dots: each repetition),
+    and beside it the pooled model's deviation with its 1σ (error bar) and the repetitions'
+    mean 1σ (grey bar); lengths in mm (top), angles in deg (bottom)."""
+    groups = [(u, [i for i, n in enumerate(dev["names"]) if _parameter_unit(n)[1] == u]) for u in ("mm", "deg")]
+    groups = [(u, idx) for u, idx in groups if idx]
+    width = max(6.0, 0.42 * max(len(idx) for _, idx in groups) + 1.5)
+    with figure(path, width, 2.6 * len(groups) + 0.9, margins=(0.8, 0.15, 0.75, 0.6), gaps=(0.5, 0.75),
+                nrows=len(groups), ncols=1) as (fig, axes):
+        for ax, (unit, idx) in zip(axes[:, 0], groups):
+            scale = _parameter_unit(dev["names"][idx[0]])[0]
+            x = np.arange(len(idx), dtype=float)
+            data = [dev["delta"][i][np.isfinite(dev["delta"][i])] * scale for i in idx]
+            ax.boxplot(data, positions=x - 0.15, widths=0.22, whis=(0, 100), patch_artist=True,
+                       boxprops={"facecolor": "#cfe0f7", "edgecolor": CALIBRATED}, medianprops={"color": CALIBRATED},
+                       whiskerprops={"color": CALIBRATED}, capprops={"color": CALIBRATED}, showfliers=False)
+            for k, (xi, v) in enumerate(zip(x, data)):
+                ax.plot(np.full(len(v), xi - 0.15), v, ".", color="0.25", ms=3, label="repetition" if k == 0 else None)
+            sd = np.array([np.nanmean(dev["std"][i]) if np.isfinite(dev["std"][i]).any() else np.nan for i in idx]) * scale
+            pd_, ps = dev["pooled_delta"][idx] * scale, dev["pooled_std"][idx] * scale
+            ax.errorbar(x + 0.15, pd_, yerr=ps, fmt="o", color=NOMINAL, ms=3.5, capsize=3, label="pooled Δ ± 1σ")
+            ax.bar(x + 0.15, 2 * sd, bottom=-sd, width=0.08, color="0.6", alpha=0.5, label="mean repetition ±1σ")
+            ax.axhline(0.0, color="0.3", lw=0.8)
+            ax.set_xticks(x, [dev["names"][i] for i in idx], rotation=60)
+            ax.set_xlim(-0.6, len(idx) - 0.4)
+            ax.set_ylabel(f"identified − nominal [{unit}]")
+            ax.legend(loc="upper right", ncols=3)
         fig.suptitle(title, x=0.02, ha="left")
 
 

@@ -60,9 +60,12 @@ def decimate(n: int, budget: int) -> np.ndarray:
 
 
 def skeleton(model, q: np.ndarray) -> np.ndarray:
-    """``(N, n + 2, 3)`` polylines: the DH frame origins o_0…o_n, then the first tool point."""
+    """``(N, n + 2, 3)`` polylines: the DH frame origins o_0…o_n, then the first tool point
+    (at the effective joints of a compliant model)."""
     from pipeline.kinematics import frames, tool_points
+    from pipeline.kinematics.gravity import effective_joints
 
+    q = effective_joints(model, q)
     o = np.swapaxes(frames(model, q).o, 0, 1)
     tip = np.asarray(tool_points(model, q)).reshape(len(q), -1, 3)[:, :1]
     return np.concatenate([o, tip], axis=1)
@@ -317,11 +320,12 @@ def base_streams(rec, s: str, base, nominal, cal, rows: int = MAX_ROWS) -> dict[
     """From ``base.parquet`` (mocap clock): ``/world/<s>/base`` (T_world_base per sample), the
     tool points in the base below it, and skeletons at the synchronised joint angles."""
     from pipeline.geometry import invert_transform
+    from pipeline.tasks import columns as C
 
     counts: dict[str, int] = {}
     t = base["time"].to_numpy()
     keep = decimate(len(base), rows)
-    tcols = [f"T.{i}{j}" for i in range(4) for j in range(4)]
+    tcols = C.TRANSFORM_COLUMNS
     path = f"/world/{s}/base"
     if all(c in base for c in tcols):
         T_bw = base[tcols].to_numpy().reshape(-1, 4, 4)[keep]
@@ -332,12 +336,12 @@ def base_streams(rec, s: str, base, nominal, cal, rows: int = MAX_ROWS) -> dict[
         if ok.any():
             T[ok] = invert_transform(T_bw[ok])
         counts[path] = log_transforms_over_time(rec, path, TIME, t[keep], T, axis_length=0.2)
-    pcols = [c for c in base.columns if c.startswith("p.")]
+    pcols = C.point_columns(base.columns)
     if pcols:
         pts = base[pcols].to_numpy().reshape(len(base), -1, 3)[keep]
         counts[f"{path}/tool_points"] = log_points_over_time(rec, f"{path}/tool_points", TIME, t[keep], pts,
                                                              MEASURED, radius=0.006)
-    qcols = [c for c in base.columns if c.startswith("q.")]
+    qcols = C.joint_columns(base.columns)
     if qcols:
         q = base[qcols].to_numpy()
         pose = decimate(len(base), MAX_POSES)

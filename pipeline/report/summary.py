@@ -17,14 +17,15 @@ import pandas as pd
 from pipeline.identify.validation import repetition_stats
 from pipeline.identify.uncertainty import expected_improvement
 from pipeline.io.files import atomic_write_text
-from pipeline.io.parquet import read_parquet, write_parquet
+from pipeline.io.parquet import hash_sources, read_parquet, write_parquet
 from pipeline.report import plots as P
 from pipeline.report.markdown import table as md_table
 
 MM = 1e3
 MAX_PAIRS = 25            # strongly correlated pairs listed in a report
 FIGURES = {"errors": "errors.png", "residuals": "residuals.png", "correlation": "correlation.png",
-           "coverage": "coverage.png", "tool_path": "tool_path.png"}
+           "coverage": "coverage.png", "tool_path": "tool_path.png", "sway": "base_sway.png",
+           "repetitions": "repetitions.png"}
 
 
 def _fmt(v, digits=3) -> str:
@@ -53,11 +54,25 @@ def validation_rows(stats: pd.DataFrame) -> list[str]:
     """The validation matrix, one table per validation set (thesis layout, mm)."""
     lines = []
     for entry, g in stats.groupby("validation", sort=False):
-        lines += ["", f"### Validation on `{entry}` (position error, mm)", ""]
+        rot = _has_orientation(g)
+        lines += ["", f"### Validation on `{entry}` (position error, mm{'; orientation error e_R, deg' if rot else ''})", ""]
         rows = [[r["dataset"], r["model"], r["n"], _fmt(r["mean"] * MM), _fmt(r["std"] * MM), _fmt(r["max"] * MM)]
-                for _, r in g.iterrows()]
-        lines += md_table(["dataset", "model", "samples", "mean", "std", "max"], rows)
+                + (_rot_cells(r) if rot else []) for _, r in g.iterrows()]
+        lines += md_table(["dataset", "model", "samples", "mean", "std", "max"] + (ROT_HEADERS if rot else []), rows)
     return lines
+
+
+ROT_HEADERS = ["e_R mean", "e_R max"]
+
+
+def _has_orientation(g: pd.DataFrame) -> bool:
+    """Whether a validation set's rows carry an orientation error [4.4] (a tool rigid body)."""
+    return "rot_mean" in g and bool(np.isfinite(pd.to_numeric(g["rot_mean"], errors="coerce")).any())
+
+
+def _rot_cells(r) -> list[str]:
+    """Mean and max orientation error in degrees, — where the row has none."""
+    return [_fmt(np.degrees(r[k])) if r.get(k) is not None and np.isfinite(r[k]) else "—" for k in ("rot_mean", "rot_max")]
 
 
 def repetition_table(stats: pd.DataFrame) -> list[str]:
@@ -313,6 +328,46 @@ def fixed_section(models: list[dict]) -> list[str]:
     return lines
 
 
+def selection_section(models: list[dict]) -> list[str]:
+    """``select: cv``: the cross-validation table of the candidates and why the model won."""
+    sel = (_pooled(models) or {}).get("selection")
+    if not sel:
+        return []
+    lines = ["", "## Model selection (cross-validation)", "",
+             f"`select: cv`: {sel['folds']}-fold cross-validation on the training data only, grouped by "
+             f"{sel.get('grouped_by', 'group')} ({sel['groups']} groups; a group never on both sides), "
+             "each candidate fitted on the other folds and scored on the held-out one (RMS, mm); the "
+             "lowest CV RMS wins and is refitted on all the training data. Validation sets are not read.", ""]
+    rows = []
+    for r in sorted(sel["table"], key=lambda r: np.inf if r["cv_rms"] is None else r["cv_rms"]):
+        folds = ", ".join("—" if v is None else f"{v * MM:.3f}" for v in r["fold_rms"])
+        cv = "failed" if r["cv_rms"] is None else f"{r['cv_rms'] * MM:.3f}"
+        rows.append([("**" + r["candidate"] + "** (selected)") if r["candidate"] == sel["best"] else r["candidate"],
+                     cv, folds, str(r.get("failed_folds", 0))])
+    lines += md_table(["candidate", "CV RMS (mm)", "per fold (mm)", "failed folds"], rows)
+    lines += ["", f"Why: {sel['reason']}."]
+    return lines
+
+
+def compliance_section(models: list[dict]) -> list[str]:
+    """Joint compliances under gravity (``compliance:`` or a ``select: cv`` winner with it)."""
+    rows = []
+    for m in models:
+        c = m.get("compliance")
+        if not c:
+            continue
+        sd = m.get("compliance_std") or [None] * len(c)
+        rows.append([m["label"]] + [("fixed" if s is None else f"{v * MM:.4f} ± {s * MM:.4f}") for v, s in zip(c, sd)])
+    if not rows:
+        return []
+    n = len(rows[0]) - 1
+    return (["", "## Joint compliance", "",
+             "q_eff = q + c·τ(q), τ the gravity torques of the robot's inertials (METHOD.md §5); c_i in "
+             "mrad/(N·m) ± 1σ (*fixed*: not estimated — no effect in these data, or not asked for). Every "
+             "consumer of the model (validation, `evaluate`, the API, recordings, `compensate`) applies it.", ""]
+            + md_table(["model"] + [f"c{i + 1}" for i in range(n)], rows))
+
+
 def warnings_section(models: list[dict]) -> list[str]:
     seen: dict[str, list[str]] = {}
     for m in models:
@@ -442,10 +497,13 @@ def report_validation(ds: str, stats: pd.DataFrame, distances: pd.DataFrame | No
     for entry, g in sub.groupby("validation", sort=False):
         nom = g[g.dataset == "nominal"]["mean"]
         ref = float(nom.iloc[0]) if len(nom) else np.nan
-        lines += ["", f"### Validation on `{entry}` (position error, mm)", ""]
+        rot = _has_orientation(g)
+        lines += ["", f"### Validation on `{entry}` (position error, mm{'; orientation error e_R, deg' if rot else ''})", ""]
         rows = [[r["dataset"], r["model"], r["n"], _fmt(r["mean"] * MM), _fmt(r["std"] * MM), _fmt(r["max"] * MM),
-                 f"×{ref / r['mean']:.2f}" if np.isfinite(ref) and r["mean"] > 0 else "—"] for _, r in g.iterrows()]
-        lines += md_table(["dataset", "model", "samples", "mean", "std", "max", "nominal / model"], rows)
+                 f"×{ref / r['mean']:.2f}" if np.isfinite(ref) and r["mean"] > 0 else "—"]
+                + (_rot_cells(r) if rot else []) for _, r in g.iterrows()]
+        lines += md_table(["dataset", "model", "samples", "mean", "std", "max", "nominal / model"]
+                          + (ROT_HEADERS if rot else []), rows)
         d = distances[(distances.validation == entry) & distances.dataset.isin([ds, "nominal"])] \
             if distances is not None and not distances.empty else ()
         if len(d):
@@ -466,6 +524,12 @@ FIGURE_TEXT = {
                   "min–max band. Structure over time (drift, one bad stretch) shows here, not in the tables."),
     "tool_path": ("measured vs nominal vs calibrated tool positions", "Thesis Fig. 4.10: top, the measured tool "
                   "position (green) and the two models' predictions per coordinate; bottom, prediction − measurement."),
+    "sway": ("base sway over time", "Thesis Fig. 3.3: per mocap session of the dataset, the robot base frame in the "
+             "mocap world relative to its session mean (from the base stage's per-sample `T_base_world`): top, the "
+             "origin's displacement; bottom, the tilt about the world x and y axes and the yaw."),
+    "repetitions": ("DH parameter deviations over repetitions", "Thesis Fig. 3.9: per identified parameter, box and "
+                    "whiskers of the repetition models' deviation from nominal (dots: each repetition), beside the "
+                    "pooled model's deviation ± 1σ and the repetitions' mean ±1σ (grey)."),
 }
 
 
@@ -497,6 +561,7 @@ def dataset_report(catalog, ds: str, models: list[dict], stats: pd.DataFrame, fi
     lines += identifiability_table(models, catalog, ds)
     lines += axes_section(models)
     lines += fixed_section(models) + warnings_section(models)
+    lines += selection_section(models) + compliance_section(models)
     lines += correlation_section(models, figs)
     lines += sockets_section(models)
     lines += coverage_section(extra.get("coverage"), figs)
@@ -506,7 +571,7 @@ def dataset_report(catalog, ds: str, models: list[dict], stats: pd.DataFrame, fi
     lines += report_validation(ds, stats, extra.get("distances"))
     reps = repetition_table(stats[stats.dataset == ds]) if not stats.empty else []
     lines += [x.replace("## Over", "### Over") for x in reps]
-    for key in ("errors", "residuals", "tool_path"):
+    for key in ("errors", "residuals", "tool_path", "sway", "repetitions"):
         if key in figs:
             title, text = FIGURE_TEXT[key]
             if key == "tool_path" and extra.get("tool_path"):
@@ -611,11 +676,19 @@ def dataset_figures(ctx, ds: str, models: list[dict], nominal_entry: dict | None
                 submit("tool_path", P.tool_path_plot, paths,
                        f"{ds}: tool position on validation set {entry}{pts}, in the frame of the measurements")
                 extra["tool_path"] = entry
+    # thesis Fig. 3.3 (mocap datasets) and Fig. 3.9 (datasets with repetitions)
+    sway = P.base_sway(cat, sessions) if sessions else None
+    if sway is not None:
+        submit("sway", P.base_sway_plot, sway, f"{ds}: base sway per session (thesis Fig. 3.3)")
+    dev = P.repetition_deviations(_parameters(cat, ds))
+    if dev is not None:
+        submit("repetitions", P.repetitions_plot, dev,
+               f"{ds}: DH parameter deviations over {len(dev['reps'])} repetitions (thesis Fig. 3.9)")
     return extra
 
 
 # --------------------------------------------------------------------------- the DAG task
-STATS_COLUMNS = ["dataset", "model", "validation", "n", "mean", "std", "max", "rms"]
+STATS_COLUMNS = ["dataset", "model", "validation", "n", "mean", "std", "max", "rms", "rot_mean", "rot_max", "rot_rms"]
 
 
 def write_reports(run, task, *records):
@@ -635,9 +708,13 @@ def write_reports(run, task, *records):
     unavailable = {e: why for p in ok for e, why in (p.get("unavailable") or {}).items()}
     models = {p["dataset"]: p.get("models", []) for p in ok if p["dataset"] != "nominal"}
     nominal_entry = next(((p.get("models") or [None])[0] for p in ok if p["dataset"] == "nominal"), None)
-    with P.Renderer() as renderer:        # its workers start while the data are read
+    # figures only for what changed: a figure whose data and code are those it was drawn from is kept
+    with P.Renderer(state=cat.manifest_dir() / "state" / "figures.json", reuse=not getattr(run, "force", False)) as renderer:
         if not stats.empty:
-            write_parquet(stats, cat.results_file("summary"), units={"mean": "m", "std": "m", "max": "m", "rms": "m"})
+            write_parquet(stats, cat.results_file("summary"), units={"mean": "m", "std": "m", "max": "m", "rms": "m",
+                                                                     "rot_mean": "rad", "rot_max": "rad", "rot_rms": "rad"},
+                          sources=hash_sources([cat.results_file(f"{p['dataset']}_validation") for p in ok],
+                                               cat.processed))     # the tables these rows come from
         atomic_write_text(cat.summary_file(), summary_markdown(ctx, models, stats, failed, unavailable))
         errors = {"nominal": P.read_errors(cat, "nominal")}
         caches: dict = {}
@@ -648,7 +725,7 @@ def write_reports(run, task, *records):
             del errors[ds]
         t1 = time.perf_counter()
         drawn = renderer.results()
-        parallel = renderer.parallel
+        parallel, unchanged = renderer.was_parallel, list(renderer.unchanged)
     files = []
     for ds, ms in models.items():
         extra = extras[ds]
@@ -670,8 +747,10 @@ def write_reports(run, task, *records):
             for f in ["report.md", *FIGURES.values()]:
                 cat.report_dir(name).joinpath(f).unlink(missing_ok=True)
     per_figure: dict[str, float] = {}
-    for (_, key), (_, sec) in drawn.items():
-        per_figure[key] = per_figure.get(key, 0.0) + sec
+    for dk, (_, sec) in drawn.items():
+        if dk not in unchanged:
+            per_figure[dk[1]] = per_figure.get(dk[1], 0.0) + sec
     return {"datasets": list(models), "failed": [r["key"] for r in failed], "files": [str(f) for f in files],
             "seconds": {"data": round(t1 - t0, 3), "figures (wall)": round(time.perf_counter() - t1, 3),
-                        "drawing in workers" if parallel else "drawing": {k: round(v, 3) for k, v in per_figure.items()}}}
+                        "drawing in workers" if parallel else "drawing": {k: round(v, 3) for k, v in per_figure.items()}},
+            "figures unchanged": ["/".join(k) for k in unchanged]}

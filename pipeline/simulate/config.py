@@ -31,6 +31,16 @@ class TrueRobot(Strict):
     length_sigma: float = Field(0.0005, ge=0)       # m, on every a_i and d_i
     angle_sigma_deg: float = Field(0.05, ge=0)      # deg, on every α_i
     offset_sigma_deg: float = Field(0.05, ge=0)     # deg, joint offsets θ_i
+    # joint compliance of the true robot (rad/N·m per joint, q_eff = q + c·τ(q) under the robot
+    # config's inertials; METHOD.md §5); None: rigid (the default data)
+    compliance: list[float] | None = None
+
+    @field_validator("compliance")
+    @classmethod
+    def _nonnegative(cls, v):
+        if v is not None and any(not (c >= 0) for c in v):
+            raise ValueError(f"compliance: every c_i must be ≥ 0 (rad/N·m), got {v}")
+        return v
 
 
 class Tool(Strict):
@@ -87,6 +97,12 @@ class Occlusion(Strict):
     tool_rate: float = Field(0.05, ge=0)            # gaps per marker per second
     base_rate: float = Field(0.01, ge=0)
     mean_duration_s: float = Field(0.25, gt=0)      # exponential gap length
+    # the arm (or a person) hiding part of the base plate: events per second in which
+    # ``base_block_markers`` of M1–M6 (drawn at random) vanish together for an exponential
+    # time of mean ``base_block_duration_s`` (0 = off, the default recordings)
+    base_block_rate: float = Field(0.0, ge=0)
+    base_block_markers: int = Field(2, ge=1, le=6)
+    base_block_duration_s: float = Field(0.5, gt=0)
 
 
 class Mocap(Strict):
@@ -217,6 +233,9 @@ class SimulationConfig(Strict):
                          ("sphere.seed_configuration", self.sphere.seed_configuration)):
             if len(vec) != n:
                 raise ValueError(f"{key}: expected {n} joint values (one per link mass), got {len(vec)}")
+        if self.true_robot.compliance is not None and len(self.true_robot.compliance) != n:
+            raise ValueError(f"true_robot.compliance: expected {n} values (one per joint), "
+                             f"got {len(self.true_robot.compliance)}")
         bad = [j for j in self.circles.joints if not 1 <= j <= n]
         if bad:
             raise ValueError(f"circles.joints: joint numbers must be 1..{n}, got {bad}")

@@ -53,9 +53,12 @@ def write_yaml(path: Path, data: dict, header: str = "") -> Path:
 
 
 def write_parquet(path: Path, df: pd.DataFrame, units: dict[str, str]) -> Path:
+    from pipeline.io.parquet import resolve_units, with_field_units
+
     table = pa.Table.from_pandas(df, preserve_index=False)
-    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
-                                           b"units": yaml.safe_dump(units).encode()})
+    units = resolve_units(table.column_names, units, path)      # per column, also as field metadata
+    table = with_field_units(table, units, path, {**(table.schema.metadata or {}),
+                                                  b"units": yaml.safe_dump(units).encode()})
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp, compression="zstd")
     return path

@@ -67,8 +67,11 @@ def true_robot(nominal: RobotModel, cfg: SimulationConfig, rng: np.random.Genera
     da, dd = rng.normal(0.0, e.length_sigma, (2, n))
     dalpha = np.deg2rad(rng.normal(0.0, e.angle_sigma_deg, n))
     dtheta = np.deg2rad(rng.normal(0.0, e.offset_sigma_deg, n))
-    return nominal.replace(a=nominal.a + da, d=nominal.d + dd, alpha=nominal.alpha + dalpha,
+    true = nominal.replace(a=nominal.a + da, d=nominal.d + dd, alpha=nominal.alpha + dalpha,
                            theta=nominal.theta + dtheta)
+    if e.compliance is not None:            # a compliant truth: the logs read commanded_joints
+        true = true.replace(compliance=np.asarray(e.compliance, float))
+    return true
 
 
 def base_marker_layout(cfg: SimulationConfig) -> np.ndarray:

@@ -16,7 +16,6 @@ The callers differ only in how the ends are padded before filtering (``ends``):
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import butter, filtfilt
 
 from pipeline.geometry import lstsq
 
@@ -35,6 +34,8 @@ def zero_phase_lowpass(x: np.ndarray, rate: float, cutoff_hz: float, order: int 
         raise ValueError(f"lowpass: cutoff {cutoff_hz} Hz must be in (0, {0.5 * rate}) Hz")
     if ends not in ENDS:
         raise ValueError(f"lowpass: ends must be one of {ENDS}, got {ends!r}")
+    from scipy.signal import butter, filtfilt   # here: scipy.signal costs 0.3 s to import
+
     x = np.asarray(x, float)
     n = len(x)
     b, a = butter(order, cutoff_hz / (0.5 * rate))

@@ -36,8 +36,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scipy.signal import correlate
-
 from pipeline.geometry import lstsq
 from pipeline.kinematics import RobotModel, tool_points
 from pipeline.stages.filters import zero_phase_lowpass
@@ -166,6 +164,8 @@ def _masked_ncc(x: np.ndarray, wx: np.ndarray, y: np.ndarray, wy: np.ndarray, mi
     wx, wy = wx.astype(float), wy.astype(float)
 
     def c(a, b):
+        from scipy.signal import correlate   # here: scipy.signal costs 0.3 s to import
+
         return correlate(a, b, mode="full", method="fft")
 
     n = np.rint(c(wx, wy))

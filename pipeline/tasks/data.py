@@ -8,6 +8,7 @@ import numpy as np
 from pipeline.errors import InputError
 from pipeline.io.parquet import read_parquet
 from pipeline.kinematics.model import RobotModel
+from pipeline.tasks import columns as C
 from pipeline.tasks.sessions import load_session, read_joints_table, read_static_table, session_model
 
 
@@ -66,8 +67,7 @@ def mocap_static_windows(catalog, sessions: list[str]):
             raise InputError(f"session '{s}' has no static windows (its mocap stages did not run)",
                              file=path, expected="a random/grid session with mocap")
         df, _ = read_parquet(path)
-        qcols = [c for c in df.columns if c.startswith("q.")]
-        pcols = [c for c in df.columns if c.startswith("p.")]
+        qcols, pcols = C.joint_columns(df.columns), C.point_columns(df.columns)
         qs.append(df[qcols].to_numpy())
         ps.append(df[pcols].to_numpy().reshape(len(df), -1, 3))
     return np.vstack(qs), np.concatenate(ps)
@@ -86,8 +86,7 @@ def geometric_segments(catalog, session: str):
 
     base, _ = read_parquet(catalog.stage_file(session, "base"))
     seg, _ = read_parquet(catalog.stage_file(session, "segment"))
-    qcols = [c for c in base.columns if c.startswith("q.")]
-    pcols = [c for c in base.columns if c.startswith("p.")]
+    qcols, pcols = C.joint_columns(base.columns), C.point_columns(base.columns)
     q = base[qcols].to_numpy()
     p = base[pcols].to_numpy().reshape(len(base), -1, 3)
     out = []

@@ -49,6 +49,10 @@ class ModelRecord:
     workspace_sigma: float = math.nan
     workspace_correction: float = math.nan
     axes: tuple = ()
+    start_from: str = "given"                   # identify's start: "given" or found from the data
+    compliance: list | None = None              # (n,) joint compliances, rad/N·m (compliance: / select: cv)
+    compliance_std: list | None = None          # their 1σ (None: not estimated)
+    selection: dict | None = None               # select: cv — candidates, CV RMS per fold, the winner and why
 
     # -- conversions ---------------------------------------------------------------------
     @classmethod

@@ -14,6 +14,7 @@ from pipeline.config import SessionFile, load_yaml, missing_session_error
 from pipeline.io.parquet import file_hash, read_parquet, write_parquet
 from pipeline.io.models import load_model, robot_files
 from pipeline.kinematics.model import RobotModel
+from pipeline.tasks.columns import joint_units
 
 
 def load_session(catalog, session: str) -> SessionFile:
@@ -53,10 +54,12 @@ def _mocap_frame(take) -> tuple[pd.DataFrame, dict]:
     for name, body in take.rigid_bodies.items():
         for i, c in enumerate("xyzw"):
             cols[f"{name}.q{c}"] = body.quat[:, i]
+            units[f"{name}.q{c}"] = "1"
         for i, c in enumerate("xyz"):
             cols[f"{name}.{c}"] = body.position[:, i]
             units[f"{name}.{c}"] = "m"
         cols[f"{name}.err"] = body.error
+        units[f"{name}.err"] = "m (mean marker error)"
     for pool, prefix in ((take.markers, "marker"), (take.rigid_body_markers, "rbmarker"), (take.unlabeled, "unlabeled")):
         for name, xyz in pool.items():
             for i, c in enumerate("xyz"):
@@ -87,7 +90,7 @@ def ingest(ctx, task, *_):
         for j in range(k):
             for i, c in enumerate("xyz"):
                 df[f"p{j + 1}_{c}"] = poses.points[:, j, i]
-        write_parquet(df, cat.stage_file(session, "static"), units={"p*": "m", "joints": "rad"},
+        write_parquet(df, cat.stage_file(session, "static"), units={**joint_units(model, prefix=False), "p*_[xyz]": "m"},
                       sources=sources, frame=spec.table.frame, session=session)
         info.update(n_samples=len(df), n_points=k, frame=spec.table.frame)
         return info
@@ -95,7 +98,8 @@ def ingest(ctx, task, *_):
     df = pd.DataFrame(log.q, columns=list(model.joint_names))
     if log.time is not None:
         df.insert(0, "time", log.time)
-    write_parquet(df, cat.stage_file(session, "joints"), units={"time": "s (robot clock)", "joints": "rad"},
+    write_parquet(df, cat.stage_file(session, "joints"), units={**({"time": "s (robot clock)"} if log.time is not None else {}),
+                                                                **joint_units(model, prefix=False)},
                   sources=sources, session=session)
     info.update(n_samples=len(df))
     if log.time is not None and len(log.time) > 1:

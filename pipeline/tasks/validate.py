@@ -1,5 +1,6 @@
 """The validate task: every model of a dataset (or the nominal) on every validation set
-(METHOD.md §6). Per set and model: the error statistics, the per-sample errors with the
+(METHOD.md §6). Per set and model: the error statistics (position [4.3]; orientation [4.4]
+``rot_*`` in rad where the set has a tool rigid body, else NaN), the per-sample errors with the
 predicted and target points (what the reports and the Rerun recording draw — they never
 recompute them), and, on closed-chain sets with known distances, each model's distance between
 its socket centres. A validation set whose sessions failed upstream is reported as unavailable;
@@ -8,18 +9,23 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+from scipy.spatial.transform import Rotation
 
 from pipeline.errors import InputError
 from pipeline.identify import validation as V
 from pipeline.io.models import load_model
-from pipeline.io.parquet import write_parquet
+from pipeline.io.parquet import read_parquet, write_parquet
 from pipeline.kinematics.model import RobotModel
+from pipeline.tasks import columns as C
 from pipeline.tasks import data as D
 from pipeline.tasks.records import NOMINAL, ModelRecord, records
 from pipeline.tasks.scope import Scope
 from pipeline.tasks.sessions import load_session, read_joints_table, read_static_table, session_model
 
-ERROR_UNITS = {"error": "m", "px": "m", "py": "m", "pz": "m", "tx": "m", "ty": "m", "tz": "m"}
+ERROR_UNITS = {"error": "m", "px": "m", "py": "m", "pz": "m", "tx": "m", "ty": "m", "tz": "m",
+               "rot_error": "rad"}
+STATS_UNITS = {"mean": "m", "std": "m", "max": "m", "rms": "m", "rot_mean": "rad", "rot_max": "rad",
+               "rot_rms": "rad"}
 
 
 def outputs(catalog, name: str) -> list:
@@ -97,7 +103,30 @@ def validation_points(catalog, model: RobotModel, session: str, model_frame: str
         auto = model_frame != "base"
     meas = np.asarray(pts, float).reshape(len(q), -1, 3)
     m = V.scored_model(m, q, meas, align=_align(align, auto), fit_tool=other_tool)
-    return {"q": q, "predicted": V.predicted_points(m, q), "target": meas, "model": m}
+    out = {"q": q, "predicted": V.predicted_points(m, q), "target": meas, "model": m}
+    R = window_rotations(catalog, session) if spec.kind != "static" else None
+    if R is not None and len(R) == len(q):
+        # [4.4]: the scored model predicts in the data's frame (registered to it when aligned)
+        out["rot_error"] = V.orientation_errors(m, q, R)[0]
+    return out
+
+
+def window_rotations(catalog, session: str) -> np.ndarray | None:
+    """``(W, 3, 3)`` the tool rigid body's mean orientation in the robot base per static window
+    of a mocap session (``rot_q*`` of ``segment.parquet``; NaN rows where untracked), or
+    ``None`` when the session has no tool rigid body (tool markers: no orientation)."""
+    path = catalog.stage_file(session, "segment")
+    if not path.exists():
+        return None
+    df, _ = read_parquet(path)
+    if not all(c in df for c in C.ORIENTATION_COLUMNS):
+        return None
+    quat = df[C.ORIENTATION_COLUMNS].to_numpy(float)
+    R = np.full((len(quat), 3, 3), np.nan)
+    ok = np.isfinite(quat).all(axis=1)
+    if ok.any():
+        R[ok] = Rotation.from_quat(quat[ok]).as_matrix()
+    return R
 
 
 def evaluate_on_session(catalog, model: RobotModel, session: str, record: ModelRecord) -> np.ndarray:
@@ -121,7 +150,7 @@ def _entry_distances(catalog, scope: Scope, entry: str):
 
 def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str], known, samples, dist_rows,
            scored):
-    errs, balls, points = [], [], []
+    errs, rot_errs, balls, points = [], [], [], []
     for s in sessions:
         spec = load_session(catalog, s)
         model = load_model(rec.model_yaml) if rec.model_yaml else session_model(spec)
@@ -133,11 +162,15 @@ def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str]
         scored.append({"dataset": name, "model": rec.label, "validation": entry, "session": s,
                        "T_world_base": sm.T_world_base.ravel().tolist(), "tool_points": sm.tool_points.ravel().tolist()})
         k = g["predicted"].shape[1]                   # tool points per configuration
+        rot = g.get("rot_error")                      # [4.4] per configuration, NaN without orientation
+        rot = np.full(len(g["predicted"]), np.nan) if rot is None else rot
+        rot_errs.append(rot)
         samples.append(pd.DataFrame({"dataset": name, "model": rec.label, "validation": entry, "session": s,
                                      "sample": np.arange(len(e)), "point": np.tile(np.arange(k), len(e) // k),
                                      "error": e,
                                      "px": pred[:, 0], "py": pred[:, 1], "pz": pred[:, 2],
-                                     "tx": target[:, 0], "ty": target[:, 1], "tz": target[:, 2]}))
+                                     "tx": target[:, 0], "ty": target[:, 1], "tz": target[:, 2],
+                                     "rot_error": np.repeat(rot, k)}))
         if known:
             balls.append(g["predicted"][:, 0])
             points += [spec.point] * len(g["predicted"])
@@ -148,7 +181,9 @@ def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str]
             dist_rows.append({"dataset": name, "model": rec.label, "validation": entry,
                               "point_a": names[d["a"]], "point_b": names[d["b"]],
                               **{k: d[k] for k in ("known", "predicted", "error")}})
-    return {"dataset": name, "model": rec.label, "validation": entry, **V.error_stats(np.concatenate(errs))}
+    rs = V.error_stats(np.concatenate(rot_errs))
+    return {"dataset": name, "model": rec.label, "validation": entry, **V.error_stats(np.concatenate(errs)),
+            "rot_mean": rs["mean"], "rot_max": rs["max"], "rot_rms": rs["rms"]}
 
 
 def validate(ctx, task, *upstream):
@@ -185,7 +220,7 @@ def validate(ctx, task, *upstream):
     else:
         dist_file.unlink(missing_ok=True)
     columns = ["dataset", "model", "validation", "session", "sample", "point", "error",
-               "px", "py", "pz", "tx", "ty", "tz"]
+               "px", "py", "pz", "tx", "ty", "tz", "rot_error"]
     write_parquet(pd.concat(samples, ignore_index=True) if samples else pd.DataFrame(columns=columns),
                   cat.results_file(f"{name}_errors"), units=ERROR_UNITS, dataset=name)
     write_parquet(pd.DataFrame(scored, columns=["dataset", "model", "validation", "session", "T_world_base",
@@ -193,9 +228,8 @@ def validate(ctx, task, *upstream):
                   cat.results_file(f"{name}_scored_models"), units={"T_world_base": "m | 1 (row-major 4×4)",
                                                                     "tool_points": "m (k×3, row-major)"},
                   dataset=name)
-    stats_cols = ["dataset", "model", "validation", "n", "mean", "std", "max", "rms"]
+    stats_cols = ["dataset", "model", "validation", "n", "mean", "std", "max", "rms", "rot_mean", "rot_max", "rot_rms"]
     write_parquet(pd.DataFrame(rows) if rows else pd.DataFrame(columns=stats_cols),
-                  cat.results_file(f"{name}_validation"),
-                  units={"mean": "m", "std": "m", "max": "m", "rms": "m"}, dataset=name)
+                  cat.results_file(f"{name}_validation"), units=STATS_UNITS, dataset=name)
     return {"dataset": name, "stats": rows, "models": [m.to_dict() for m in models], "distances": dist_rows,
             "unavailable": unavailable}

@@ -5,23 +5,31 @@ from pathlib import Path
 
 import click
 
-from pipeline import catalog
-from pipeline.apps.aubo.run import run_plan
+from pipeline.catalog import Catalog
 
 
 @click.command(name="plan")
-@click.option("--robot", default="aubo_i5", show_default=True, help="Robot name in configs/robots/ or a robot YAML.")
-@click.option("--plan", "plan_path", default="configs/plans/screws.yaml", show_default=True,
-              type=click.Path(dir_okay=False), help="Plan file (scene, screws, order; docs/plan.md).")
-@click.option("--out", default="reports/plan/", show_default=True, type=click.Path(file_okay=False),
-              help="Output folder.")
+@click.option("--robot", default="aubo_i5", show_default=True,
+              help="Robot name (the project's configs/robots/, else the packaged robots) or a robot YAML.")
+@click.option("--plan", "plan_path", default="screws", show_default=True,
+              help="Plan file (scene, screws, order; docs/plan.md): a path, or a name in the "
+                   "project's configs/plans/, else in the packaged plans.")
+@click.option("--out", default=None, type=click.Path(file_okay=False),
+              help="Output folder (default: the project's reports/plan/).")
 @click.option("--seeds", default=10, show_default=True, type=click.IntRange(min=1),
               help="Number of RRTConnect seeds (repeatability).")
 def command(robot, plan_path, out, seeds):
     """Straight-line Cartesian planning with closed-form IK vs OMPL RRTConnect (METHOD.md §8)."""
-    plan_path = Path(plan_path)
-    if not plan_path.is_absolute() and not plan_path.exists():
-        plan_path = catalog.project_root() / plan_path      # e.g. run outside the checkout
+    import importlib.util
+
+    if importlib.util.find_spec("ompl") is None:
+        raise click.UsageError("`pipeline plan` needs OMPL, which is not installed: pip install 'ompl>=2.0,<3' "
+                               "(or install the package with its 'plan' extra: pip install '.[plan]' in the checkout)")
+    from pipeline.apps.aubo.run import run_plan
+
+    cat = Catalog.default()
+    plan_path = cat.plan_file(plan_path)
+    out = Path(out) if out is not None else cat.plan_reports_dir()
     summary = run_plan(robot, plan_path, out, seeds, echo=click.echo)
     click.echo(Path(out, "report.md").read_text(encoding="utf-8").split("\n\nSpread:")[0])
     tm = summary["timing"]

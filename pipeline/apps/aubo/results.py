@@ -12,6 +12,7 @@ import pyarrow.parquet as pq
 
 from pipeline.apps.aubo.planners import PlanSetup, Trajectory
 from pipeline.io.files import atomic_path
+from pipeline.io.parquet import with_field_units
 
 
 def write_trajectories(path: Path, setup: PlanSetup, runs: list[Trajectory], source: str) -> None:
@@ -37,5 +38,5 @@ def write_trajectories(path: Path, setup: PlanSetup, runs: list[Trajectory], sou
     meta = dict(table.schema.metadata or {})
     meta.update({b"units": json.dumps(units).encode(), b"source_sha256": source.encode(),
                  b"robot": setup.model.name.encode()})
-    with atomic_path(path) as tmp:
-        pq.write_table(table.replace_schema_metadata(meta), tmp)
+    with atomic_path(path) as tmp:       # units also per column, as Arrow field metadata
+        pq.write_table(with_field_units(table, units, path, meta), tmp)

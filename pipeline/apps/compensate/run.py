@@ -35,8 +35,15 @@ def compensate(model: RobotModel, targets: Targets, *, nominal: RobotModel | Non
       with ``nominal`` (required) — orientation included — and ``tool`` (whose tool defines the
       intended pose).
     ``joint_map``: ``q → q_eff`` of a compliant model (FK at ``q_eff``); ``kwargs`` go to the
-    solver (``max_iter``, ``restarts``, ``joint_map_jacobian``…).
+    solver (``max_iter``, ``restarts``, ``joint_map_jacobian``…). A model with a joint
+    compliance (``model.compliance``) gets its own map by default,
+    :func:`~pipeline.kinematics.gravity.effective_joints`.
     """
+    if joint_map is None and model.compliance is not None and np.any(model.compliance):
+        from pipeline.kinematics.gravity import effective_joints
+
+        def joint_map(q, _m=model):
+            return effective_joints(_m, q)
     kw = dict(tol_pos=tol_pos, tol_rot=tol_rot, joint_map=joint_map, **kwargs)
     if targets.is_program:
         if nominal is None:
