@@ -25,7 +25,7 @@ $(STAMP): pyproject.toml
 	@echo "environment ready in $(VENV)/"
 
 all: setup
-	$(PY) -m pipeline all
+	$(PY) -m cobot_calib all
 
 test: setup
 	$(PY) -m pytest -n 2 --dist loadfile tests
@@ -35,7 +35,7 @@ test-all: setup
 	RUN_SLOW=1 $(PY) -m pytest -n 2 --dist loadfile tests
 
 raw: setup
-	$(PY) -m pipeline simulate --raw raw/
+	$(PY) -m cobot_calib simulate --raw raw/
 
 bench: setup
 	@mkdir -p reports/benchmarks

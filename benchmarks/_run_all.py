@@ -1,5 +1,5 @@
 """`make bench`: run every ``benchmarks/<name>.py`` (not the ``_`` helpers) one after the other,
-with the progress display of ``pipeline run`` (:mod:`pipeline.dag.progress`: on a terminal a
+with the progress display of ``pipeline run`` (:mod:`cobot_calib.dag.progress`: on a terminal a
 live line with benchmarks done / left, the ETA and the one running; otherwise plain lines).
 Each benchmark's own output passes through unchanged, after a ``== benchmarks/<name>.py``
 line. Stops at the first benchmark that fails (its exit code). The wall time of each run is
@@ -14,7 +14,7 @@ import subprocess
 import sys
 import time
 
-from pipeline.dag.progress import QUIET, Progress, set_verbosity
+from cobot_calib.dag.progress import QUIET, Progress, set_verbosity
 
 DURATIONS = ROOT / "reports" / "benchmarks" / "_durations.json"
 

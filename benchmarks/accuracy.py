@@ -25,20 +25,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.catalog import packaged
-from pipeline.geometry import fit_rigid_transform, transform_points
-from pipeline.identify import design as DES
-from pipeline.identify.least_squares import Measurements, fit_nominal_mean, identify, prepare, prior_sigmas
-from pipeline.identify.pso import identify_pso
-from pipeline.identify.sampling import spread_samples
-from pipeline.identify.uncertainty import prediction_sigma
-from pipeline.identify.validation import joint_coverage, repetition_stats
-from pipeline.kinematics import identification_jacobian, tool_points
-from pipeline.io.models import load_model
-from pipeline.simulate import motions
-from pipeline.simulate.config import Random, Sphere, TrueRobot, load_simulation_config
-from pipeline.simulate.sessions import rng_for
-from pipeline.simulate.world import smooth_noise, true_robot
+from cobot_calib.catalog import packaged
+from cobot_calib.geometry import fit_rigid_transform, transform_points
+from cobot_calib.identify import design as DES
+from cobot_calib.identify.least_squares import Measurements, fit_nominal_mean, identify, prepare, prior_sigmas
+from cobot_calib.identify.pso import identify_pso
+from cobot_calib.identify.sampling import spread_samples
+from cobot_calib.identify.uncertainty import prediction_sigma
+from cobot_calib.identify.validation import joint_coverage, repetition_stats
+from cobot_calib.kinematics import identification_jacobian, tool_points
+from cobot_calib.io.models import load_model
+from cobot_calib.simulate import motions
+from cobot_calib.simulate.config import Random, Sphere, TrueRobot, load_simulation_config
+from cobot_calib.simulate.sessions import rng_for
+from cobot_calib.simulate.world import smooth_noise, true_robot
 
 MM = 1e3
 SIGMA = 3e-4                 # m, per coordinate (Table 3.1 "N")
@@ -198,8 +198,8 @@ def provenance() -> dict:
         except Exception:   # noqa: BLE001 - no git: no provenance
             return ""
     return {"commit": git("rev-parse", "HEAD"),
-            "uncommitted_core_files": git("status", "--porcelain", "pipeline/identify", "pipeline/kinematics",
-                                          "pipeline/simulate").splitlines()}
+            "uncommitted_core_files": git("status", "--porcelain", "cobot_calib/identify", "cobot_calib/kinematics",
+                                          "cobot_calib/simulate").splitlines()}
 
 
 def mm(x, nd=4) -> str:
@@ -415,7 +415,7 @@ def _ls_record(nominal, true, q, q_valid) -> dict:
 
 
 def part_design(nominal, setup: Setup, n_sets: int) -> dict:
-    """What designed configurations buy (``pipeline design``, pipeline.identify.design): per
+    """What designed configurations buy (``pipeline design``, cobot_calib.identify.design): per
     set, the protocol's P3N (500 random configurations in the socket, same truth and noise
     draws as part 1) against 500 D-optimal configurations chosen among 2000 random ones in the
     socket (designed on the NOMINAL model's identification Jacobian: the truth is unknown
@@ -652,7 +652,7 @@ def main(argv=None):
             "motion": "500 random configurations with the true ball in the socket (uniform random starts "
                       "within the joint limits, Gauss-Newton projection, kept if within the limits); LS also on "
                       "500 farthest-point spread samples of the simulator's null-space self-motion [3.18] "
-                      "(pipeline.simulate.motions.sphere_self_motion, driven by the nominal model, projected "
+                      "(cobot_calib.simulate.motions.sphere_self_motion, driven by the nominal model, projected "
                       "onto each set's true robot), sessions of the configured length and LONG_FACTOR x longer",
             "truth": "simulator true_robot errors (a, d, alpha, theta) + ball error, one true robot per set; d5 nominal",
             "scale": SCALE_NOTE, "error_metric": "workspace tool-point error after rigid alignment",

@@ -4,8 +4,8 @@ on every sample.
 
 Same data as ``benchmarks/sync.py`` (simulated C, R, G sessions of a few seeds, read with the
 pipeline's readers). Per session: the labelled plate markers M1–M6 are cleaned
-(:func:`pipeline.stages.clean.clean_markers`, one rigid group) and turned into frames by
-:func:`pipeline.stages.base.base_frames` with its defaults (rigid refit + 4 Hz zero-phase
+(:func:`cobot_calib.stages.clean.clean_markers`, one rigid group) and turned into frames by
+:func:`cobot_calib.stages.base.base_frames` with its defaults (rigid refit + 4 Hz zero-phase
 low-pass) and, for reference, by the bare per-sample [3.1–3.3] (``refine="none"``, no
 smoothing). Truth: ``raw/_truth/sessions/<name>_base_pose.parquet`` (the simulator's Y-up
 world), turned into the readers' Z-up world with ``R_WORLD_FILE``. ``b`` is the true offset
@@ -26,15 +26,15 @@ import numpy as np
 import tempfile
 from pathlib import Path
 
-from pipeline.catalog import packaged
-from pipeline.config import SessionFile, load_yaml
-from pipeline.geometry import make_transform
-from pipeline.io.motive import R_WORLD_FILE, read_mocap
-from pipeline.simulate.config import load_simulation_config
-from pipeline.simulate.sessions import simulate_all
-from pipeline.simulate.truth import load_truth
-from pipeline.stages.base import base_frames, body_poses, frame_errors
-from pipeline.stages.clean import clean_markers
+from cobot_calib.catalog import packaged
+from cobot_calib.config import SessionFile, load_yaml
+from cobot_calib.geometry import make_transform
+from cobot_calib.io.motive import R_WORLD_FILE, read_mocap
+from cobot_calib.simulate.config import load_simulation_config
+from cobot_calib.simulate.sessions import simulate_all
+from cobot_calib.simulate.truth import load_truth
+from cobot_calib.stages.base import base_frames, body_poses, frame_errors
+from cobot_calib.stages.clean import clean_markers
 from sync import MOCAP_SESSIONS, finish, parse_args, simulated_sessions
 
 TARGETS = {"position_mm": 0.05, "angle_deg": 0.01}

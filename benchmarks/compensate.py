@@ -1,6 +1,6 @@
 """Compensation speed and accuracy on one core (issue 16 deliverable 2): 10 000 Panda targets
 solved on a calibrated model (the simulator's DH error scale: 0.5 mm, 0.05°) with the batched
-DLS / LM inverse kinematics of ``pipeline.kinematics.ik``.
+DLS / LM inverse kinematics of ``cobot_calib.kinematics.ik``.
 
 Cases (full pose targets: position of the Franka Hand TCP and orientation of the tool frame):
 - ``program``: a joint program taught with the nominal model, corrected so that the
@@ -24,9 +24,9 @@ import numpy as np
 sys.path.insert(0, str(ROOT / "tests"))
 from synthetic import perturbed  # noqa: E402
 
-from pipeline.io.models import load_model  # noqa: E402
-from pipeline.kinematics import fk, tool_points  # noqa: E402
-from pipeline.kinematics.ik import correct_program, pose_residuals, solve_ik, tool_pose  # noqa: E402
+from cobot_calib.io.models import load_model  # noqa: E402
+from cobot_calib.kinematics import fk, tool_points  # noqa: E402
+from cobot_calib.kinematics.ik import correct_program, pose_residuals, solve_ik, tool_pose  # noqa: E402
 
 N = 10_000
 TOL_POS, TOL_ROT = 1e-6, 1e-5

@@ -22,13 +22,13 @@ import time
 import numpy as np
 
 from accuracy import POINTS, draw_truth, load_setup, provenance, start_configuration, workspace_error
-from pipeline.identify.least_squares import Measurements, identify, prior_sigmas
-from pipeline.identify.sampling import spread_samples
-from pipeline.identify.uncertainty import expected_improvement
-from pipeline.identify.validation import joint_coverage
-from pipeline.io.models import load_model
-from pipeline.simulate import motions
-from pipeline.simulate.sessions import rng_for
+from cobot_calib.identify.least_squares import Measurements, identify, prior_sigmas
+from cobot_calib.identify.sampling import spread_samples
+from cobot_calib.identify.uncertainty import expected_improvement
+from cobot_calib.identify.validation import joint_coverage
+from cobot_calib.io.models import load_model
+from cobot_calib.simulate import motions
+from cobot_calib.simulate.sessions import rng_for
 
 FRACTIONS = (0.05, 0.1, 0.2, 0.35, 0.5, 0.6, 0.75, 1.0)   # 0.6: resolution near the threshold
 SESSIONS_PER_SOCKET = 5      # as the default Pall dataset (3 sockets × 5 repetitions)

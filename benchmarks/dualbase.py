@@ -17,12 +17,12 @@ from _common import ROOT  # noqa: F401  (puts the repository first on sys.path)
 
 import numpy as np
 
-from pipeline.apps.dualbase.calibration import calibrate
-from pipeline.apps.dualbase.frames import POINTS, nominal_points, repeatability
-from pipeline.apps.dualbase.multilateration import MM, FitSettings
-from pipeline.apps.dualbase.synthetic import synthetic_table
-from pipeline.geometry import make_transform, rodrigues, transform_points
-from pipeline.io.files import atomic_write_text
+from cobot_calib.apps.dualbase.calibration import calibrate
+from cobot_calib.apps.dualbase.frames import POINTS, nominal_points, repeatability
+from cobot_calib.apps.dualbase.multilateration import MM, FitSettings
+from cobot_calib.apps.dualbase.synthetic import synthetic_table
+from cobot_calib.geometry import make_transform, rodrigues, transform_points
+from cobot_calib.io.files import atomic_write_text
 
 NOISE_MM = (0.0, 0.05, 0.1, 0.2, 0.5)
 TRIALS = 20

@@ -26,11 +26,11 @@ import numpy as np
 sys.path.insert(0, str(ROOT / "tests"))
 from synthetic import perturbed  # noqa: E402
 
-from pipeline.geometry import make_transform, rodrigues  # noqa: E402
-from pipeline.identify.geometric import (GeometricWarning, JointSegment, circle_sweeps,  # noqa: E402
+from cobot_calib.geometry import make_transform, rodrigues  # noqa: E402
+from cobot_calib.identify.geometric import (GeometricWarning, JointSegment, circle_sweeps,  # noqa: E402
                                          identify_geometric, model_from_zero_axes)
-from pipeline.kinematics import joint_axes, to_standard, tool_points  # noqa: E402
-from pipeline.io.models import load_model  # noqa: E402
+from cobot_calib.kinematics import joint_axes, to_standard, tool_points  # noqa: E402
+from cobot_calib.io.models import load_model  # noqa: E402
 
 NOISE_MM = [0.0, 0.05, 0.1, 0.3]
 TRIALS = 10

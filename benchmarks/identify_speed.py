@@ -12,10 +12,10 @@ import numpy as np
 sys.path.insert(0, str(ROOT / "tests"))
 from synthetic import perturbed, socket_configurations  # noqa: E402
 
-from pipeline.identify.least_squares import Measurements, identify  # noqa: E402
-from pipeline.identify.sampling import spread_samples  # noqa: E402
-from pipeline.kinematics import tool_points  # noqa: E402
-from pipeline.io.models import load_model  # noqa: E402
+from cobot_calib.identify.least_squares import Measurements, identify  # noqa: E402
+from cobot_calib.identify.sampling import spread_samples  # noqa: E402
+from cobot_calib.kinematics import tool_points  # noqa: E402
+from cobot_calib.io.models import load_model  # noqa: E402
 
 TARGETS = {"mocap_500": 0.1, "mocap_10000": 1.0, "pall_15_sessions": 10.0}
 

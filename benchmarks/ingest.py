@@ -11,7 +11,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 
-from pipeline.io.motive import read_motive
+from cobot_calib.io.motive import read_motive
 
 RATE, MINUTES, N_BODIES, N_MARKERS = 240.0, 10, 2, 10
 TARGET_S = 3.0

@@ -3,8 +3,8 @@ identification Jacobian of 10 000 samples × all parameters (issue #2 targets)."
 from _common import best_time, print_table, single_core, write_json
 
 
-from pipeline.kinematics import fk, identification_jacobian, point_jacobian, tool_points
-from pipeline.io.models import load_model
+from cobot_calib.kinematics import fk, identification_jacobian, point_jacobian, tool_points
+from cobot_calib.io.models import load_model
 
 TARGETS = {"fk_100k": 0.050, "identification_jacobian_10k": 0.150}
 

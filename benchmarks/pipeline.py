@@ -18,7 +18,7 @@ def run_all(folder: Path) -> tuple[float, int]:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
            "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)}
     t0 = time.perf_counter()
-    out = subprocess.run([sys.executable, "-m", "pipeline", "all"], cwd=folder, env=env,
+    out = subprocess.run([sys.executable, "-m", "cobot_calib", "all"], cwd=folder, env=env,
                          capture_output=True, text=True)
     dt = time.perf_counter() - t0
     if out.returncode:

@@ -8,13 +8,13 @@ import time
 
 import numpy as np
 
-from pipeline.apps.aubo.report import METRIC_ROWS, format_value
-from pipeline.catalog import packaged
-from pipeline.apps.aubo.run import run_plan
-from pipeline.geometry import wrap_angle
-from pipeline.io.models import load_model
-from pipeline.kinematics import fk
-from pipeline.kinematics.ik_aubo import ik
+from cobot_calib.apps.aubo.report import METRIC_ROWS, format_value
+from cobot_calib.catalog import packaged
+from cobot_calib.apps.aubo.run import run_plan
+from cobot_calib.geometry import wrap_angle
+from cobot_calib.io.models import load_model
+from cobot_calib.kinematics import fk
+from cobot_calib.kinematics.ik_aubo import ik
 
 N_POSES = 10_000
 SEEDS = 10

@@ -24,9 +24,9 @@ BINS = 20
 
 
 def run(presets, raw: Path) -> tuple[float, float, list]:
-    from pipeline.catalog import packaged
-    from pipeline.simulate.config import load_simulation_config
-    from pipeline.simulate.sessions import simulate_all
+    from cobot_calib.catalog import packaged
+    from cobot_calib.simulate.config import load_simulation_config
+    from cobot_calib.simulate.sessions import simulate_all
 
     cfg = load_simulation_config(packaged("simulation.yaml"), presets)
     t0 = time.perf_counter()
@@ -40,7 +40,7 @@ def coverage(raw: Path):
     import numpy as np
     import pandas as pd
 
-    from pipeline.simulate.truth import load_truth
+    from cobot_calib.simulate.truth import load_truth
 
     truth = load_truth(raw)
     model = truth.model

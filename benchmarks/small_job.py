@@ -1,5 +1,5 @@
 """A small job end to end (issue 17 item 4): a 500-pose static calibration through
-``python -m pipeline run`` in a fresh project folder — target ≤ 3 s wall on this 2-core
+``python -m cobot_calib run`` in a fresh project folder — target ≤ 3 s wall on this 2-core
 machine, cold (nothing cached: fresh ``processed/`` and ``reports/``), and the same run again
 with everything cached.
 
@@ -34,8 +34,8 @@ import yaml
 sys.path.insert(0, str(ROOT / "tests"))
 from synthetic import perturbed  # noqa: E402
 
-from pipeline.io.models import load_model  # noqa: E402
-from pipeline.kinematics import tool_points  # noqa: E402
+from cobot_calib.io.models import load_model  # noqa: E402
+from cobot_calib.kinematics import tool_points  # noqa: E402
 
 TARGETS = {"cold_s": 3.0, "cached_s": 3.0}
 N_CAL, N_VAL = 500, 200
@@ -72,7 +72,7 @@ def write_session(raw: Path, name: str, truth, n: int, seed: int) -> None:
 def make_project(folder: Path) -> None:
     """configs/ (the shipped robots, a one-dataset pipeline.yaml) and raw/ with two sessions."""
     (folder / "configs").mkdir(parents=True)
-    # robot names resolve in the packaged robots (pipeline/data/robots) when configs/robots is absent
+    # robot names resolve in the packaged robots (cobot_calib/data/robots) when configs/robots is absent
     cfg = {"robot": "panda", "datasets": {"S": {"method": "mocap", "sessions": ["cal"]}},
            "validation": ["val"]}
     (folder / "configs" / "pipeline.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
@@ -92,7 +92,7 @@ def run(folder: Path, *args: str) -> tuple[float, int, str, float]:
            "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)}
     env.pop("NO_COLOR", None)
     c0, t0 = _children_cpu(), time.perf_counter()
-    out = subprocess.run([sys.executable, "-m", "pipeline", "run", *args], cwd=folder, env=env,
+    out = subprocess.run([sys.executable, "-m", "cobot_calib", "run", *args], cwd=folder, env=env,
                          capture_output=True, text=True)
     dt, cpu = time.perf_counter() - t0, _children_cpu() - c0
     if out.returncode:
@@ -158,7 +158,7 @@ def main():
     if diffs is not None:
         rows.append({"measure": f"outputs vs {args.compare}", "value": f"{len(diffs)} differ", "target": 0,
                      "ok": "yes" if not diffs else "NO"})
-    print(f"`python -m pipeline run`: {N_CAL}-pose static calibration, {N_VAL}-pose validation, "
+    print(f"`python -m cobot_calib run`: {N_CAL}-pose static calibration, {N_VAL}-pose validation, "
           f"fresh processed/ and reports/ (cold: best of {len(colds)}: {', '.join(f'{c:.2f}' for c in colds)} s)")
     print_table(rows, ["measure", "value", "target", "ok"])
     print("cold run's tasks:", *task_lines(out1), sep="\n  ")

@@ -5,7 +5,7 @@
 The simulator (configs/simulation.yaml, default preset; sphere sessions off — they have no
 mocap) writes the C, R and G sessions of a few seeds into a temporary folder; each is read
 with the pipeline's readers (Motive CSV, joint log) and synchronised by
-:func:`pipeline.stages.sync.estimate_clock` on the tool rigid body vs nominal FK of the
+:func:`cobot_calib.stages.sync.estimate_clock` on the tool rigid body vs nominal FK of the
 session's tool point. ``--small`` uses the small preset, ``--raw DIR`` keeps the data.
 """
 from _common import ROOT, print_table, single_core, write_json
@@ -18,16 +18,16 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.catalog import packaged
-from pipeline.config import SessionFile, load_yaml
-from pipeline.io.joint_logs import read_joints
-from pipeline.io.motive import MotiveTake, read_mocap
-from pipeline.kinematics import RobotModel
-from pipeline.io.models import load_model
-from pipeline.simulate.config import load_simulation_config
-from pipeline.simulate.sessions import simulate_all
-from pipeline.simulate.truth import Truth, load_truth
-from pipeline.stages.sync import estimate_clock
+from cobot_calib.catalog import packaged
+from cobot_calib.config import SessionFile, load_yaml
+from cobot_calib.io.joint_logs import read_joints
+from cobot_calib.io.motive import MotiveTake, read_mocap
+from cobot_calib.kinematics import RobotModel
+from cobot_calib.io.models import load_model
+from cobot_calib.simulate.config import load_simulation_config
+from cobot_calib.simulate.sessions import simulate_all
+from cobot_calib.simulate.truth import Truth, load_truth
+from cobot_calib.stages.sync import estimate_clock
 
 TARGETS = {"offset_ms": 1.0, "drift_ppm": 5.0}
 MOCAP_SESSIONS = ("circles", "rsa", "grid")

@@ -36,7 +36,7 @@ def simulate_small(root: Path) -> Path:
     import subprocess
 
     for extra in ([], ["--pipeline-config", str(root / "pipeline.yaml")]):
-        out = subprocess.run([sys.executable, "-m", "pipeline", "simulate", "--small", "--raw", str(root / "raw"),
+        out = subprocess.run([sys.executable, "-m", "cobot_calib", "simulate", "--small", "--raw", str(root / "raw"),
                               *extra], capture_output=True, text=True)
         assert out.returncode == 0, out.stderr
     return root
@@ -44,7 +44,7 @@ def simulate_small(root: Path) -> Path:
 
 def assert_input_error(call, path, match: list[str]):
     """``call()`` raises an InputError naming ``path`` and containing every part of ``match``."""
-    from pipeline.errors import InputError
+    from cobot_calib.errors import InputError
 
     with pytest.raises(InputError) as info:
         call()

@@ -3,8 +3,8 @@ import numpy as np
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pipeline.geometry import make_transform
-from pipeline.kinematics import RobotModel
+from cobot_calib.geometry import make_transform
+from cobot_calib.kinematics import RobotModel
 
 
 @st.composite

@@ -1,7 +1,7 @@
 """Synthetic ground truth for identification tests: perturbed robots and socket data."""
 import numpy as np
 
-from pipeline.kinematics import point_jacobian, tool_points
+from cobot_calib.kinematics import point_jacobian, tool_points
 
 
 def perturbed(model, seed, length_sigma=5e-4, angle_sigma=np.radians(0.05), tool_sigma=5e-4):

@@ -11,9 +11,9 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-CORE = ("pipeline.geometry", "pipeline.kinematics", "pipeline.identify", "pipeline.stages")
-SHELL = ("pipeline.io", "pipeline.config", "pipeline.catalog", "pipeline.dag", "pipeline.tasks",
-         "pipeline.report", "pipeline.cli", "pipeline.apps", "pipeline.simulate", "pipeline.api")
+CORE = ("cobot_calib.geometry", "cobot_calib.kinematics", "cobot_calib.identify", "cobot_calib.stages")
+SHELL = ("cobot_calib.io", "cobot_calib.config", "cobot_calib.catalog", "cobot_calib.dag", "cobot_calib.tasks",
+         "cobot_calib.report", "cobot_calib.cli", "cobot_calib.apps", "cobot_calib.simulate", "cobot_calib.api")
 SHELL_LIBRARIES = ("pydantic", "yaml", "click", "pandas", "pyarrow", "dask", "distributed", "rerun",
                    "matplotlib", "rosbags", "yourdfpy", "ompl")
 
@@ -48,9 +48,9 @@ def shell_in(modules: set[str]) -> list[str]:
 def test_importing_least_squares_loads_no_shell():
     """The reviewer's measurement: importing the least-squares identification loaded pydantic,
     yaml and the catalog (through kinematics → model files)."""
-    mods = loaded_by("import pipeline.identify.least_squares")
-    assert "pipeline.identify.least_squares" in mods
-    for name in ("pydantic", "yaml", "pipeline.catalog", "pipeline.config"):
+    mods = loaded_by("import cobot_calib.identify.least_squares")
+    assert "cobot_calib.identify.least_squares" in mods
+    for name in ("pydantic", "yaml", "cobot_calib.catalog", "cobot_calib.config"):
         assert name not in mods, f"importing the core loads {name}"
     assert not shell_in(mods), shell_in(mods)
 
@@ -63,8 +63,8 @@ def test_every_core_module_imports_without_the_shell():
         "    for info in pkgutil.walk_packages(pkg.__path__, root + '.'):\n"
         "        importlib.import_module(info.name)\n")
     mods = loaded_by(code)
-    assert {"pipeline.geometry.rigid", "pipeline.kinematics.pose_error", "pipeline.stages.filters",
-            "pipeline.identify.validation"} <= mods
+    assert {"cobot_calib.geometry.rigid", "cobot_calib.kinematics.pose_error", "cobot_calib.stages.filters",
+            "cobot_calib.identify.validation"} <= mods
     assert not shell_in(mods), shell_in(mods)
 
 
@@ -78,17 +78,17 @@ def test_least_squares_and_validation_do_not_import_each_other():
         return {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module} | \
                {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
 
-    ident = ROOT / "pipeline" / "identify"
-    assert "pipeline.identify.validation" not in imports(ident / "least_squares.py")
-    assert "pipeline.identify.least_squares" in imports(ident / "validation.py")
-    assert "pipeline.identify.sockets" in imports(ident / "least_squares.py")
+    ident = ROOT / "cobot_calib" / "identify"
+    assert "cobot_calib.identify.validation" not in imports(ident / "least_squares.py")
+    assert "cobot_calib.identify.least_squares" in imports(ident / "validation.py")
+    assert "cobot_calib.identify.sockets" in imports(ident / "least_squares.py")
 
 
 def test_every_package_has_an_init():
     """import-linter (grimp) only sees regular packages: a folder of modules without
     ``__init__.py`` (a namespace package) drops out of the import graph, and imports of it from
     the core would go unchecked."""
-    missing = sorted(str(d.relative_to(ROOT)) for d in (ROOT / "pipeline").rglob("*")
+    missing = sorted(str(d.relative_to(ROOT)) for d in (ROOT / "cobot_calib").rglob("*")
                      if d.is_dir() and d.name != "__pycache__" and any(d.glob("*.py"))
                      and not (d / "__init__.py").exists())
     assert not missing, f"packages without __init__.py (invisible to the layers contract): {missing}"

@@ -8,15 +8,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pipeline.catalog import packaged
-from pipeline.geometry import invert_transform, make_transform, transform_points
-from pipeline.io.motive import R_WORLD_FILE
-from pipeline.io.parquet import read_parquet
-from pipeline.simulate.config import load_simulation_config
-from pipeline.simulate.sessions import simulate_all
-from pipeline.simulate.mocap import block_spans, spans_mask
-from pipeline.simulate.truth import load_truth
-from pipeline.stages.base import BASE_MARKERS, base_frames, frame_errors, learn_body_in_base
+from cobot_calib.catalog import packaged
+from cobot_calib.geometry import invert_transform, make_transform, transform_points
+from cobot_calib.io.motive import R_WORLD_FILE
+from cobot_calib.io.parquet import read_parquet
+from cobot_calib.simulate.config import load_simulation_config
+from cobot_calib.simulate.sessions import simulate_all
+from cobot_calib.simulate.mocap import block_spans, spans_mask
+from cobot_calib.simulate.truth import load_truth
+from cobot_calib.stages.base import BASE_MARKERS, base_frames, frame_errors, learn_body_in_base
 
 LAYOUT = np.array([[0.26, 0.21, 0.0], [0.24, -0.19, 0.0], [-0.1, -0.15, 0.0], [-0.1, 0.15, 0.0],
                    [-0.31, -0.23, 0.0], [-0.28, 0.25, 0.0]])
@@ -111,7 +111,7 @@ def occluded(tmp_path_factory):
                  raw)                                     # the grid session only (a second)
     (root / "pipeline.yaml").write_text("robot: panda\ndatasets:\n  G: {method: mocap, sessions: [grid]}\n"
                                         "validation: [grid]\n")
-    from pipeline.cli import cli
+    from cobot_calib.cli import cli
 
     res = CliRunner().invoke(cli, ["run", "--config", str(root / "pipeline.yaml"), "--raw", str(raw),
                                     "--processed", str(root / "processed"), "--reports", str(root / "reports"),

@@ -5,11 +5,11 @@ import sys
 import numpy as np
 import pytest
 
-from pipeline.cli import COMMANDS
+from cobot_calib.cli import COMMANDS
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "cobot_calib", *args], capture_output=True, text=True)
 
 
 def test_help_lists_every_command():
@@ -46,8 +46,8 @@ def test_robots_exports_every_config(tmp_path):
 def test_a_broken_command_module_reports_itself_without_breaking_the_others(monkeypatch):
     from click.testing import CliRunner
 
-    from pipeline import cli
-    monkeypatch.setitem(cli.COMMANDS, "ghost", ("pipeline.no_such_module:command", "A command whose module is missing."))
+    from cobot_calib import cli
+    monkeypatch.setitem(cli.COMMANDS, "ghost", ("cobot_calib.no_such_module:command", "A command whose module is missing."))
     runner = CliRunner()
     out = runner.invoke(cli.cli, ["ghost"])
     assert out.exit_code != 0 and "not available" in out.output

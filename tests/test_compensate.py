@@ -10,14 +10,14 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from pipeline.apps.compensate.run import compensate, run
-from pipeline.apps.compensate.targets import Targets, read_targets
-from pipeline.cli import main
-from pipeline.errors import InputError
-from pipeline.io.models import load_model, write_model_yaml
-from pipeline.io.parquet import read_parquet
-from pipeline.kinematics import fk, frame_jacobian, point_jacobian, tool_points
-from pipeline.kinematics.ik import tool_pose
+from cobot_calib.apps.compensate.run import compensate, run
+from cobot_calib.apps.compensate.targets import Targets, read_targets
+from cobot_calib.cli import main
+from cobot_calib.errors import InputError
+from cobot_calib.io.models import load_model, write_model_yaml
+from cobot_calib.io.parquet import read_parquet
+from cobot_calib.kinematics import fk, frame_jacobian, point_jacobian, tool_points
+from cobot_calib.kinematics.ik import tool_pose
 from conftest import ROOT, assert_input_error
 
 JOINTS = [f"joint{i}" for i in range(1, 8)]
@@ -215,5 +215,5 @@ def test_python_api(calibrated):
 
 
 def test_command_is_registered():
-    out = subprocess.run([sys.executable, "-m", "pipeline", "compensate", "--help"], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "cobot_calib", "compensate", "--help"], capture_output=True, text=True)
     assert out.returncode == 0 and "--targets" in out.stdout and "--frame" in out.stdout

@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline import api
-from pipeline.config import ModelFile
-from pipeline.errors import InputError
-from pipeline.geometry import fit_rigid_transform, transform_points
-from pipeline.io.models import dump_model_yaml, load_model, model_from_spec
-from pipeline.io.urdf import model_from_urdf, origin_transform
-from pipeline.kinematics import tool_points
-from pipeline.kinematics.gravity import (G, commanded_joints, effective_joints, gravity_torques, inertials_of,
+from cobot_calib import api
+from cobot_calib.config import ModelFile
+from cobot_calib.errors import InputError
+from cobot_calib.geometry import fit_rigid_transform, transform_points
+from cobot_calib.io.models import dump_model_yaml, load_model, model_from_spec
+from cobot_calib.io.urdf import model_from_urdf, origin_transform
+from cobot_calib.kinematics import tool_points
+from cobot_calib.kinematics.gravity import (G, commanded_joints, effective_joints, gravity_torques, inertials_of,
                                          lump_inertials)
 
 C_TRUE = np.array([0.0, 3e-4, 2e-4, 3e-4, 5e-4, 5e-4, 0.0])
@@ -153,8 +153,8 @@ def test_a_compliant_start_is_held_not_counted_twice():
 
 
 def test_compensate_reaches_targets_with_the_compliant_model():
-    from pipeline.apps.compensate.run import compensate
-    from pipeline.apps.compensate.targets import Targets
+    from cobot_calib.apps.compensate.run import compensate
+    from cobot_calib.apps.compensate.targets import Targets
 
     m = _panda().replace(compliance=C_TRUE * 3).with_tool_points([[0, 0, 0.1]])
     q_true = m.random_configurations(5, rng=3, margin=0.3)
@@ -167,8 +167,8 @@ def test_compensate_reaches_targets_with_the_compliant_model():
 
 
 def test_dataset_compliance_needs_inertials():
-    from pipeline.config import DatasetSpec
-    from pipeline.tasks.methods import _compliance
+    from cobot_calib.config import DatasetSpec
+    from cobot_calib.tasks.methods import _compliance
 
     spec = DatasetSpec(method="mocap", sessions=["s"], compliance=["joint2", "joint9"])
     with pytest.raises(InputError, match="joint9"):
@@ -189,11 +189,11 @@ def _truth_error(model, truth, k):
 
 
 def _simulate_and_run(root, presets):
-    from pipeline.dag.run import run_pipeline
+    from cobot_calib.dag.run import run_pipeline
 
     raw = root / "raw"
     for extra in ([], ["--pipeline-config", str(root / "full.yaml")]):
-        out = subprocess.run([sys.executable, "-m", "pipeline", "simulate", "--small", *presets, "--raw", str(raw),
+        out = subprocess.run([sys.executable, "-m", "cobot_calib", "simulate", "--small", *presets, "--raw", str(raw),
                               *extra], capture_output=True, text=True)
         assert out.returncode == 0, out.stderr
     cfg = yaml.safe_load((root / "full.yaml").read_text())

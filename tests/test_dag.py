@@ -11,10 +11,10 @@ import pandas as pd
 import pytest
 import yaml
 
-from pipeline.dag.runner import Context, Task, run_graph, summarise
-from pipeline.catalog import Catalog
-from pipeline.io.models import load_model
-from pipeline.dag.run import run_pipeline
+from cobot_calib.dag.runner import Context, Task, run_graph, summarise
+from cobot_calib.catalog import Catalog
+from cobot_calib.io.models import load_model
+from cobot_calib.dag.run import run_pipeline
 from synthetic import perturbed, socket_configurations
 
 BALL = [0.0, 0.0, 0.15]
@@ -66,7 +66,7 @@ def test_sigkill_midway_then_rerun_is_consistent(project):
         assert run_pipeline(**kw(project, "threads"), verbose=False, allow_untrusted=True) == 0
         ref = summary(project, "threads")
     k = kw(project, "killed")
-    args = [sys.executable, "-m", "pipeline", "run", "--config", str(k["config"]), "--raw", str(k["raw"]),
+    args = [sys.executable, "-m", "cobot_calib", "run", "--config", str(k["config"]), "--raw", str(k["raw"]),
             "--processed", str(k["processed"]), "--reports", str(k["reports"]), "--scheduler", "sync"]
     manifest = k["processed"] / "_manifest"
     for wait_for in (3, 9):   # kill after a few tasks, then later in a second attempt

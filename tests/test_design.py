@@ -1,4 +1,4 @@
-"""Experiment design (pipeline.identify.design, pipeline design): D-optimality against brute
+"""Experiment design (cobot_calib.identify.design, pipeline design): D-optimality against brute
 force, better than random, executable trajectories (limits, velocities, the ball at the socket,
 the camera volume) that read back through the pipeline's joint-log reader."""
 from __future__ import annotations
@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from pipeline.errors import InputError
-from pipeline.identify import design as D
-from pipeline.identify.least_squares import Measurements
-from pipeline.io.joint_logs import read_joint_log
-from pipeline.io.models import load_model
-from pipeline.kinematics import tool_points
+from cobot_calib.errors import InputError
+from cobot_calib.identify import design as D
+from cobot_calib.identify.least_squares import Measurements
+from cobot_calib.io.joint_logs import read_joint_log
+from cobot_calib.io.models import load_model
+from cobot_calib.kinematics import tool_points
 
 BALL = np.array([[0.0, 0.0, 0.105]])
 P3 = np.array([0.35, -0.35, -0.05])
@@ -58,7 +58,7 @@ def test_d_optimal_equals_brute_force_on_the_panda_socket_jacobian(panda, socket
 
 
 def test_information_matches_the_scaled_fisher_matrix_of_prepare(panda, socket_candidates):
-    from pipeline.identify.least_squares import prepare
+    from cobot_calib.identify.least_squares import prepare
     q = socket_candidates[:40]
     meas = Measurements(q, socket=np.zeros(len(q), int))
     info = D.information(panda, meas)
@@ -163,7 +163,7 @@ def _write(tmp_path, text):
 
 
 def test_pipeline_design_socket_exports_a_readable_executable_trajectory(tmp_path, panda):
-    from pipeline.cli import cli
+    from cobot_calib.cli import cli
     cfg = _write(tmp_path, "robot: panda\nkind: socket\nn: 15\ncandidates: 120\nseed: 2\n"
                            "tool: [[0.0, 0.0, 0.105]]\nsocket: [0.35, -0.35, -0.05]\n"
                            "trajectory: {speed_fraction: 0.3, stop_s: 0.2, rate_hz: 200}\n")
@@ -184,7 +184,7 @@ def test_pipeline_design_socket_exports_a_readable_executable_trajectory(tmp_pat
 
 
 def test_pipeline_design_mocap_stays_in_the_camera_volume(tmp_path, panda):
-    from pipeline.apps.design.run import run
+    from cobot_calib.apps.design.run import run
     cfg = _write(tmp_path, "robot: panda\nkind: mocap\nn: 30\ncandidates: 300\nseed: 4\n"
                            "tool: [[0.0, 0.0, 0.06]]\ncamera_volume: {min: [-0.2, -0.8, 0.1], max: [1.0, 0.8, 1.3]}\n"
                            "coverage: {enforce: true}\n")
@@ -204,14 +204,14 @@ def test_pipeline_design_mocap_stays_in_the_camera_volume(tmp_path, panda):
     ("kind: socket\nn: 5\nsocket: [0.3, 0.0, 0.5]\ncandidats: 10\n", "candidats"),
 ])
 def test_bad_configs_name_the_key(tmp_path, text, key):
-    from pipeline.apps.design.run import run
+    from cobot_calib.apps.design.run import run
     with pytest.raises(InputError) as exc:
         run(_write(tmp_path, text), tmp_path / "out")
     assert key in str(exc.value) and "design.yaml" in str(exc.value)
 
 
 def test_unreachable_socket_is_an_input_error(tmp_path):
-    from pipeline.apps.design.run import run
+    from cobot_calib.apps.design.run import run
     with pytest.raises(InputError, match="socket"):
         run(_write(tmp_path, "kind: socket\nn: 5\ncandidates: 10\nsocket: [3.0, 0.0, 0.5]\n"
                              "tool: [[0, 0, 0.1]]\n"), tmp_path / "out")

@@ -1,4 +1,4 @@
-"""Dual-robot base calibration (pipeline/apps/dualbase/, METHOD.md §7)."""
+"""Dual-robot base calibration (cobot_calib/apps/dualbase/, METHOD.md §7)."""
 from __future__ import annotations
 
 import importlib.util
@@ -10,20 +10,20 @@ import pytest
 from click.testing import CliRunner
 from hypothesis import assume, given, settings, strategies as st
 
-from pipeline.apps.dualbase.calibration import calibrate
-from pipeline.apps.dualbase.cli import command
-from pipeline.apps.dualbase.config import load_config
-from pipeline.apps.dualbase.frames import (POINTS, average_rotation, frame_from_points,
+from cobot_calib.apps.dualbase.calibration import calibrate
+from cobot_calib.apps.dualbase.cli import command
+from cobot_calib.apps.dualbase.config import load_config
+from cobot_calib.apps.dualbase.frames import (POINTS, average_rotation, frame_from_points,
                                            frame_G_in_base, nominal_points, relative_transform,
                                            repeatability, tool_frame)
-from pipeline.apps.dualbase.multilateration import (DegenerateGeometry, FitSettings,
+from cobot_calib.apps.dualbase.multilateration import (DegenerateGeometry, FitSettings,
                                                     _least_squares, multilaterate,
                                                     multilaterate_linear)
-from pipeline.apps.dualbase.results import MATRIX_COLUMNS
-from pipeline.apps.dualbase.run import run
-from pipeline.apps.dualbase.synthetic import synthetic_table
-from pipeline.errors import InputError
-from pipeline.geometry import (euler_zyx, make_transform, rodrigues, rotation_zyx, transform_points,
+from cobot_calib.apps.dualbase.results import MATRIX_COLUMNS
+from cobot_calib.apps.dualbase.run import run
+from cobot_calib.apps.dualbase.synthetic import synthetic_table
+from cobot_calib.errors import InputError
+from cobot_calib.geometry import (euler_zyx, make_transform, rodrigues, rotation_zyx, transform_points,
                                unit, wrap_angle)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -390,7 +390,7 @@ def test_cli_end_to_end_on_the_shipped_example(tmp_path):
 
 
 def test_yaml_typo_names_the_key(tmp_path, capsys):
-    from pipeline.cli import main
+    from cobot_calib.cli import main
 
     cfg = write_config(tmp_path / "dualbase.yaml", "robots:\n  - nmae: B1\n"
                        "geometry: {z1_mm: 450, z2_mm: 150, x3_mm: 300}\n")
@@ -659,7 +659,7 @@ def test_cli_on_the_pendant_example(tmp_path):
 @settings(max_examples=40, deadline=None)
 @given(seeds)
 def test_published_row_axes_round_trip(seed):
-    from pipeline.apps.dualbase.published import from_row_axes, to_row_axes
+    from cobot_calib.apps.dualbase.published import from_row_axes, to_row_axes
     rng = np.random.default_rng(seed)
     T = make_transform(random_rotation(rng), rng.normal(size=3))
     norms = rng.uniform(0.2, 3.0, 3)
@@ -678,7 +678,7 @@ def test_published_matrix_of_the_thesis_construction_converts_to_ours():
     """An independent writing of the thesis's eq 3.14 — axes as rows, Y normalised by
     ‖p3 − p2‖ instead of ‖Z × (p3 − p2)‖, X = Y × Z, published to 4 decimals in mm — converts
     to our T_B_G to the rounding, and its rows have the wrong length sin∠(Z, p3 − p2)."""
-    from pipeline.apps.dualbase.published import compare_published, from_row_axes
+    from cobot_calib.apps.dualbase.published import compare_published, from_row_axes
     rng = np.random.default_rng(41)
     bases, _ = truth_bases(rng)
     p1, p2, p3 = transform_points(bases["B1"], NOMINAL)
@@ -696,7 +696,7 @@ def test_published_matrix_of_the_thesis_construction_converts_to_ours():
 
 
 def test_published_matrix_errors():
-    from pipeline.apps.dualbase.published import from_row_axes
+    from cobot_calib.apps.dualbase.published import from_row_axes
     skewed = np.eye(4)
     skewed[0, :3] = [1.0, 0.1, 0.0]                          # X 5.7° off perpendicular to Y
     with pytest.raises(ValueError, match="perpendicular"):
@@ -711,7 +711,7 @@ def test_published_robot_to_robot_matrix_flips_the_yaw_deviation():
     """[3.12] on row-axes matrices gives R_2ᵀR_1 (conjugated by S), not R_2R_1ᵀ: for bases
     facing each other by a half-turn π + ε it reads π − ε, with its translation ~2ε‖O_1‖ off;
     converting the two published H^G first gives ours exactly."""
-    from pipeline.apps.dualbase.published import (as_published_relative, published_relative,
+    from cobot_calib.apps.dualbase.published import (as_published_relative, published_relative,
                                                   to_row_axes)
     eps = np.deg2rad(0.6)
     T_B2_B1 = make_transform(rodrigues([0, 0, 1], np.pi + eps), [3.124, -0.178, 0.145])

@@ -8,10 +8,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.geometry import fit_rigid_transform, transform_points
-from pipeline.kinematics import tool_points
-from pipeline.io.models import load_model
-from pipeline.dag.run import run_pipeline
+from cobot_calib.geometry import fit_rigid_transform, transform_points
+from cobot_calib.kinematics import tool_points
+from cobot_calib.io.models import load_model
+from cobot_calib.dag.run import run_pipeline
 from conftest import simulate_small
 
 
@@ -94,7 +94,7 @@ def test_rerun_is_cached_and_a_change_reruns_downstream_only(small, capsys):
 
 def test_check_reports_a_mocap_recording(small):
     root, _ = small
-    out = subprocess.run([sys.executable, "-m", "pipeline", "check", "rsa", "circles", "--raw", str(root / "raw"),
+    out = subprocess.run([sys.executable, "-m", "cobot_calib", "check", "rsa", "circles", "--raw", str(root / "raw"),
                           "--reports", str(root / "reports/check")], capture_output=True, text=True)
     assert out.returncode in (0, 1), out.stderr
     assert "clock sync (t_robot = offset + (1 + drift)·t_mocap)" in out.stdout
@@ -130,7 +130,7 @@ def test_exact_recordings_reproduce_the_truth(tmp_path):
     import yaml
     raw = tmp_path / "raw"
     for extra in ([], ["--pipeline-config", str(tmp_path / "full.yaml")]):
-        out = subprocess.run([sys.executable, "-m", "pipeline", "simulate", "--small", "--preset", "exact",
+        out = subprocess.run([sys.executable, "-m", "cobot_calib", "simulate", "--small", "--preset", "exact",
                               "--raw", str(raw), *extra], capture_output=True, text=True)
         assert out.returncode == 0, out.stderr
     cfg = yaml.safe_load((tmp_path / "full.yaml").read_text())

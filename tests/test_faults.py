@@ -19,9 +19,9 @@ import pytest
 import yaml
 
 from conftest import ROOT, simulate_small
-from pipeline.catalog import Catalog, packaged
-from pipeline.dag.run import run_lock, run_pipeline
-from pipeline.errors import InputError
+from cobot_calib.catalog import Catalog, packaged
+from cobot_calib.dag.run import run_lock, run_pipeline
+from cobot_calib.errors import InputError
 
 pytestmark = pytest.mark.slow
 
@@ -135,7 +135,7 @@ def test_a_second_concurrent_run_is_refused(project):
 def test_sigkill_during_each_stage_kind_then_recovery(project):
     """kill -9 while a session stage, an identification, a validation and the reports run."""
     root, reference = project
-    args = [sys.executable, "-m", "pipeline", "run", "--config", str(root / "pipeline.yaml"), "--raw",
+    args = [sys.executable, "-m", "cobot_calib", "run", "--config", str(root / "pipeline.yaml"), "--raw",
             str(root / "raw"), "--processed", str(root / "processed"), "--reports", str(root / "reports"),
             "--scheduler", "sync", "--force", "--allow-untrusted"]
     for marker in ("session/", "dataset/P2/identify", "dataset/P1/validate", "report/summary"):

@@ -12,15 +12,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.errors import InputError
-from pipeline.geometry import invert_transform, make_transform, orthonormal_basis, rodrigues, unit
-from pipeline.identify.geometric import (AxisFitError, DegenerateAxesWarning, FewPointsWarning, FitLimits,
+from cobot_calib.errors import InputError
+from cobot_calib.geometry import invert_transform, make_transform, orthonormal_basis, rodrigues, unit
+from cobot_calib.identify.geometric import (AxisFitError, DegenerateAxesWarning, FewPointsWarning, FitLimits,
                                          GeometricWarning, HeldJointsMovedWarning, JointSegment,
                                          LargeResidualWarning, ShortArcWarning, AngleMismatchWarning,
                                          axes_to_zero, base_correction, circle_sweeps, fit_joint_axis,
                                          identify_geometric, points_to_zero)
-from pipeline.kinematics import fk, joint_axes, tool_points
-from pipeline.io.models import load_model
+from cobot_calib.kinematics import fk, joint_axes, tool_points
+from cobot_calib.io.models import load_model
 from synthetic import perturbed
 
 TOOL = np.array([[0.05, 0.03, 0.15], [-0.04, 0.05, 0.12]])  # frame 7; no axis passes through them

@@ -5,7 +5,7 @@ from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pipeline import geometry as g
+from cobot_calib import geometry as g
 
 finite = st.floats(-1.0, 1.0, allow_nan=False)
 vec3 = st.tuples(finite, finite, finite).map(np.array)
@@ -278,7 +278,7 @@ def test_wrap_angle_values_and_shapes():
 def test_wrap_angle_in_the_geometric_angle_residuals():
     """Caller: the tangential residuals r·wrap(φ − q − φ̄) of a joint-axis fit. A point half a
     turn off gives |residual| = r·π whichever end of the interval wrap picks; the others 0."""
-    from pipeline.identify.geometric import _orient
+    from cobot_calib.identify.geometric import _orient
     n = g.unit(np.array([0.1, -0.2, 1.0]))
     u, w = g.orthonormal_basis(n)
     q = np.linspace(0.0, 2.0, 41)

@@ -1,12 +1,12 @@
-"""Gravity torques and joint compliance (pipeline.kinematics.gravity, METHOD.md §5
+"""Gravity torques and joint compliance (cobot_calib.kinematics.gravity, METHOD.md §5
 "Non-geometric errors") against independent truths: the derivative of the potential energy
 (computed through plain forward kinematics of truncated chains) and round trips."""
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.kinematics import tool_points
-from pipeline.kinematics.gravity import G, Inertials, deflected, gravity_torques, inertials_from_base
+from cobot_calib.kinematics import tool_points
+from cobot_calib.kinematics.gravity import G, Inertials, deflected, gravity_torques, inertials_from_base
 from strategies import robot_models
 
 
@@ -78,7 +78,7 @@ def test_inertials_from_base_round_trip(model, seed):
 def test_hanging_pendulum_and_tool_mass():
     """Analytic case: one revolute joint about the base z axis turned horizontal — a point mass
     m at distance r has τ = −m g r cos q; a tool adds its own moment; deflection adds c·τ."""
-    from pipeline.io.models import load_model
+    from cobot_calib.io.models import load_model
     model = load_model("panda")
     one = _sub(model, 1).replace(alpha=np.zeros(1), a=np.zeros(1), d=np.zeros(1), theta=np.zeros(1))
     m, r = 2.0, 0.3

@@ -2,14 +2,14 @@
 import numpy as np
 import pytest
 
-from pipeline.geometry import fit_rigid_transform, make_transform, transform_points
-from pipeline.identify.identifiability import analyse
-from pipeline.identify.least_squares import Measurements, fit_nominal_mean, identify
-from pipeline.identify.pso import identify_pso
-from pipeline.identify.sampling import spread_samples
-from pipeline.identify.validation import closed_chain_errors, error_stats, joint_coverage, mocap_errors, repetition_stats
-from pipeline.kinematics import tool_points
-from pipeline.io.models import load_model
+from cobot_calib.geometry import fit_rigid_transform, make_transform, transform_points
+from cobot_calib.identify.identifiability import analyse
+from cobot_calib.identify.least_squares import Measurements, fit_nominal_mean, identify
+from cobot_calib.identify.pso import identify_pso
+from cobot_calib.identify.sampling import spread_samples
+from cobot_calib.identify.validation import closed_chain_errors, error_stats, joint_coverage, mocap_errors, repetition_stats
+from cobot_calib.kinematics import tool_points
+from cobot_calib.io.models import load_model
 from scipy.spatial.transform import Rotation
 from synthetic import perturbed, socket_configurations
 
@@ -190,7 +190,7 @@ def test_statistics():
 def test_python_api_end_to_end(truth, sphere_data):
     import doctest
 
-    from pipeline import api
+    from cobot_calib import api
     assert doctest.testmod(api).failed == 0
     q, sock = sphere_data
     res = api.identify_closed_chain(NOMINAL, q, sock, distances=distances())
@@ -250,7 +250,7 @@ def _weak_mocap(truth, n=60, spread=0.15, sigma=3e-4, seed=4):
 def test_prior_limits_and_noise_free_data():
     """Noise-free data: the prior changes nothing (the data's own variance is ~0). A vague
     prior equals no prior; a tight prior keeps every parameter at its start value."""
-    from pipeline.identify.least_squares import prior_sigmas
+    from cobot_calib.identify.least_squares import prior_sigmas
     truth = perturbed(NOMINAL, seed=21)
     q = NOMINAL.random_configurations(300, rng=5)
     exact = Measurements(q, points=tool_points(truth, q)[:, None])
@@ -270,7 +270,7 @@ def test_prior_helps_weak_data_and_reports_posterior_sigma():
     """Weak data, truth drawn from the prior's distribution: the MAP model is better in the
     workspace than the unregularised one, and its posterior σ are below both the prior σ and
     the unregularised σ."""
-    from pipeline.identify.least_squares import prior_sigmas
+    from cobot_calib.identify.least_squares import prior_sigmas
     errs = []
     for seed in (31, 32, 33):
         truth = perturbed(NOMINAL, seed=seed)
@@ -299,7 +299,7 @@ def test_prior_rejects_bad_input():
 def test_prior_posterior_sigma_with_correlated_residuals():
     """Time-correlated residuals inflate the data's covariance, never the prior's: every
     posterior σ stays below its prior σ even when the inflation is large."""
-    from pipeline.identify.least_squares import prior_sigmas
+    from cobot_calib.identify.least_squares import prior_sigmas
     truth = perturbed(NOMINAL, seed=41)
     rng = np.random.default_rng(5)
     n = 400
@@ -399,7 +399,7 @@ def test_mocap_in_an_unknown_world_frame_finds_its_start():
 def test_register_start_is_the_registration_least_squares_optimum():
     """register_start (closed form + alternation, several starts) against the registration-only
     least squares (DH fixed) started at the true frames: the same RMS and predictions."""
-    from pipeline.identify.registration import register_start
+    from cobot_calib.identify.registration import register_start
     nominal = load_model("panda")
     true = perturbed(nominal, seed=4).with_tool_points([[0.03, 0.02, 0.1], [-0.04, 0.0, 0.12]])
     true = true.replace(T_world_base=make_transform(Rotation.from_euler("z", -2.5).as_matrix(), [1.0, 0.2, -0.1]))
@@ -418,7 +418,7 @@ def test_register_start_is_the_registration_least_squares_optimum():
 
 # ------------------------------------------------------------------ joint compliance (issue 15)
 def _compliant_case(seed=12, n=400, sigma=1e-4):
-    from pipeline.kinematics.gravity import Inertials, deflected, gravity_torques
+    from cobot_calib.kinematics.gravity import Inertials, deflected, gravity_torques
     rng = np.random.default_rng(seed)
     inert = Inertials(rng.uniform(1.0, 4.0, 7), rng.uniform(-0.05, 0.05, (7, 3)))
     true = perturbed(NOMINAL, seed=seed)
@@ -433,7 +433,7 @@ def test_compliance_is_identified_against_truth():
     """A compliant true robot (deflections up to ~1 mrad under gravity): the compliances come
     back within 3σ (2σ for most), and the workspace error, predicted with q + c·τ, is back at the
     level a rigid truth gives with the same noise; a rigid fit of the same data is far worse."""
-    from pipeline.kinematics.gravity import deflected, gravity_torques
+    from cobot_calib.kinematics.gravity import deflected, gravity_torques
     inert, true, c, q, pts, pts_rigid = _compliant_case()
     res = identify(NOMINAL, Measurements(q, points=pts), identify_base=True, compliance=inert, point_sigma=1e-4)
     fixed = res.identifiability.fixed
@@ -471,7 +471,7 @@ def test_compliance_is_non_negative_and_rigid_data_give_none():
 
 # ------------------------------------------------------------------ model selection by grouped CV (issue 15)
 def test_grouped_folds_never_split_a_group():
-    from pipeline.identify.selection import grouped_folds
+    from cobot_calib.identify.selection import grouped_folds
     groups = np.repeat(np.arange(23), np.arange(23) % 4 + 1)           # uneven group sizes
     folds = grouped_folds(groups, 5, seed=3)
     tests = np.concatenate([t for _, t in folds])
@@ -489,8 +489,8 @@ def test_cross_validation_picks_the_model_the_truth_needs():
     Candidates: joint offsets only, full geometry, full + compliance. CV on the training data
     ranks them in that order of error, picks full + compliance, and its refit predicts fresh
     configurations of the compliant truth well."""
-    from pipeline.identify.selection import cross_validate
-    from pipeline.kinematics.gravity import deflected, gravity_torques
+    from cobot_calib.identify.selection import cross_validate
+    from cobot_calib.kinematics.gravity import deflected, gravity_torques
     inert, true, c, q, pts, pts_rigid = _compliant_case(seed=21, n=150)
     names = NOMINAL.parameter_names()
     offsets = [nm for nm in names if nm.startswith(("a", "d"))]

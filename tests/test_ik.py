@@ -1,4 +1,4 @@
-"""General DLS / LM inverse kinematics (pipeline.kinematics.ik) against independent truths:
+"""General DLS / LM inverse kinematics (cobot_calib.kinematics.ik) against independent truths:
 forward kinematics of the solution, configurations known to reach the target, the first-order
 condition of the solution nearest to the seed, analytic planar arms at their limits."""
 import numpy as np
@@ -6,12 +6,12 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from pipeline.io.models import load_model
-from pipeline.io.urdf import model_from_urdf
-from pipeline.kinematics import RobotModel, fk, point_jacobian, tool_points
-from pipeline.kinematics.ik import (aubo_like, correct_program, pose_residuals, solve_ik,
+from cobot_calib.io.models import load_model
+from cobot_calib.io.urdf import model_from_urdf
+from cobot_calib.kinematics import RobotModel, fk, point_jacobian, tool_points
+from cobot_calib.kinematics.ik import (aubo_like, correct_program, pose_residuals, solve_ik,
                                     targets_to_world, tool_pose)
-from pipeline.kinematics.ik_aubo import check_structure
+from cobot_calib.kinematics.ik_aubo import check_structure
 from strategies import robot_models
 
 TCP = [[0.0, 0.0, 0.1034]]
@@ -33,7 +33,7 @@ def rot_angle(Ra, Rb):
 
 def pose_jacobian(model, q):
     """(N, 6, n): rows ∂p/∂q of tool point 1 and the angular rows (independent of the point)."""
-    from pipeline.kinematics import frame_jacobian
+    from cobot_calib.kinematics import frame_jacobian
     return np.concatenate([point_jacobian(model, q), frame_jacobian(model, q)[:, 3:]], axis=1)
 
 

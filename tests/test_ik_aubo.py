@@ -7,10 +7,10 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pipeline.geometry import make_transform, wrap_angle
-from pipeline.kinematics import fk, pose_errors
-from pipeline.io.models import load_model
-from pipeline.kinematics.ik_aubo import (_into_limits, check_structure, equivalent_near, follow_path, ik,
+from cobot_calib.geometry import make_transform, wrap_angle
+from cobot_calib.kinematics import fk, pose_errors
+from cobot_calib.io.models import load_model
+from cobot_calib.kinematics.ik_aubo import (_into_limits, check_structure, equivalent_near, follow_path, ik,
                                          nearest_solution, singularity_measures)
 
 AUBO = load_model("aubo_i5")

@@ -22,20 +22,20 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from conftest import ROOT, assert_input_error
-from pipeline.catalog import Catalog, packaged
-from pipeline.config import PipelineFile, SessionFile, load_yaml, parse
-from pipeline.errors import CorruptOutputError, InputError, MissingOutputError
-from pipeline.io import units as U
-from pipeline.io.joint_logs import read_joint_log
-from pipeline.io.models import load_model
-from pipeline.io.motive import read_motive
-from pipeline.io.parquet import read_parquet, write_parquet
-from pipeline.io.static_table import read_static_table
-from pipeline.kinematics import RobotModel, tool_points
-from pipeline.simulate.config import load_simulation_config
-from pipeline.simulate.sessions import pipeline_config_text, session_specs, simulate_all
-from pipeline.tasks import mocap as M
-from pipeline.tasks import sessions as S
+from cobot_calib.catalog import Catalog, packaged
+from cobot_calib.config import PipelineFile, SessionFile, load_yaml, parse
+from cobot_calib.errors import CorruptOutputError, InputError, MissingOutputError
+from cobot_calib.io import units as U
+from cobot_calib.io.joint_logs import read_joint_log
+from cobot_calib.io.models import load_model
+from cobot_calib.io.motive import read_motive
+from cobot_calib.io.parquet import read_parquet, write_parquet
+from cobot_calib.io.static_table import read_static_table
+from cobot_calib.kinematics import RobotModel, tool_points
+from cobot_calib.simulate.config import load_simulation_config
+from cobot_calib.simulate.sessions import pipeline_config_text, session_specs, simulate_all
+from cobot_calib.tasks import mocap as M
+from cobot_calib.tasks import sessions as S
 
 SIM_CONFIG = packaged("simulation.yaml")
 FIXTURES = ROOT / "tests" / "fixtures" / "io"
@@ -96,14 +96,14 @@ def sphere_session(raw: Path, name: str, q: np.ndarray, **extra) -> Path:
 
 
 def pipeline_cli(*args, cwd=None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "pipeline", *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "cobot_calib", *map(str, args)], capture_output=True,
                           text=True, cwd=cwd)
 
 
 def check(*args):
     """``pipeline check …`` in this process: (exit code, output)."""
     from click.testing import CliRunner
-    from pipeline.cli import cli
+    from cobot_calib.cli import cli
     res = CliRunner().invoke(cli, ["check", *map(str, args)])
     if res.exception is not None and not isinstance(res.exception, SystemExit):
         raise res.exception
@@ -295,7 +295,7 @@ def test_the_limit_margin_is_two_degrees_and_five_millimetres(tmp_path):
 
 # --------------------------------------------------------------------------- 11. circle sweeps
 def test_shortfall_says_what_each_joint_did():
-    from pipeline.stages.segment import SegmentParams, shortfall
+    from cobot_calib.stages.segment import SegmentParams, shortfall
     t = np.arange(0.0, 4.0, 0.005)
     q = np.zeros((len(t), 3))
     ramp = np.clip((t - 1.0) / 2.0, 0.0, 1.0)
@@ -421,7 +421,7 @@ def test_check_shows_the_markers_a_session_uses_and_syncs_on_them(tmp_path):
 
 
 def test_an_implausible_clock_estimate_is_a_warning():
-    from pipeline.report.check import clock_doubts
+    from cobot_calib.report.check import clock_doubts
     t_m = np.linspace(0.0, 20.0, 100)
     t_r = np.linspace(1.0, 30.0, 100)
     good = SimpleNamespace(offset=3.0, drift=30e-6)
@@ -459,7 +459,7 @@ def test_leaving_the_folder_is_decided_like_a_normalised_path(parts):
 
 @given(st.lists(st.floats(-4.0, 4.0), min_size=3, max_size=3), st.floats(0.0, 0.01))
 def test_limit_violations_match_a_sample_by_sample_count(row, margin):
-    from pipeline.io.tables import limit_violations
+    from cobot_calib.io.tables import limit_violations
     lo, hi = np.array([-1.0, -2.0, 0.0]), np.array([1.0, 2.0, 0.5])
     q = np.array([row, [0.0, 0.0, 0.1], row])
     found = {k: (n, i, w) for k, n, i, w in limit_violations(q, lo, hi, margin)}

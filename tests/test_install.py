@@ -18,14 +18,14 @@ from pathlib import Path
 import pytest
 import yaml
 
-from pipeline import catalog as C
-from pipeline.cli import main
-from pipeline.cli.init import SKELETON, init_project, pipeline_yaml_text
-from pipeline.config import ModelFile, PipelineFile, load_yaml
-from pipeline.errors import InputError
-from pipeline.io.models import load_model
-from pipeline.simulate.config import load_simulation_config
-from pipeline.simulate.sessions import default_pipeline_config
+from cobot_calib import catalog as C
+from cobot_calib.cli import main
+from cobot_calib.cli.init import SKELETON, init_project, pipeline_yaml_text
+from cobot_calib.config import ModelFile, PipelineFile, load_yaml
+from cobot_calib.errors import InputError
+from cobot_calib.io.models import load_model
+from cobot_calib.simulate.config import load_simulation_config
+from cobot_calib.simulate.sessions import default_pipeline_config
 
 ROOT = Path(__file__).resolve().parent.parent
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
@@ -60,9 +60,9 @@ def write_robot(folder: Path, name: str, d1: float) -> Path:
 
 # ------------------------------------------------------------------------ package data
 def test_every_file_of_the_package_data_is_declared_and_there_is_one_copy():
-    patterns = PYPROJECT["tool"]["setuptools"]["package-data"]["pipeline"]
-    data = ROOT / "pipeline" / "data"
-    files = [p.relative_to(ROOT / "pipeline").as_posix() for p in data.rglob("*")
+    patterns = PYPROJECT["tool"]["setuptools"]["package-data"]["cobot_calib"]
+    data = ROOT / "cobot_calib" / "data"
+    files = [p.relative_to(ROOT / "cobot_calib").as_posix() for p in data.rglob("*")
              if p.is_file() and "__pycache__" not in p.parts]
     assert files and {"data/simulation.yaml", "data/robots/panda.yaml", "data/plans/screws.yaml"} <= set(files)
     assert [f for f in files if not any(fnmatch.fnmatch(f, pat) for pat in patterns)] == []
@@ -212,7 +212,7 @@ def test_a_non_editable_install_works_from_any_folder(tmp_path):
     src.mkdir()
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(ROOT / name, src / name)
-    shutil.copytree(ROOT / "pipeline", src / "pipeline", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(ROOT / "cobot_calib", src / "cobot_calib", ignore=shutil.ignore_patterns("__pycache__"))
     out = _pip("wheel", "--no-deps", "-q", "-w", str(tmp_path / "wheel"), str(src))
     assert out.returncode == 0, out.stderr[-3000:]
     wheel = next((tmp_path / "wheel").glob("*.whl"))
@@ -235,7 +235,7 @@ def test_a_non_editable_install_works_from_any_folder(tmp_path):
         assert res.returncode == code, (args, res.stdout[-3000:], res.stderr[-3000:])
         return res
 
-    where = subprocess.run([str(venv / "bin" / "python"), "-c", "import pipeline; print(pipeline.__file__)"],
+    where = subprocess.run([str(venv / "bin" / "python"), "-c", "import cobot_calib; print(cobot_calib.__file__)"],
                            cwd=work, env=env, capture_output=True, text=True, check=True).stdout
     assert Path(where.strip()).is_relative_to(site), where
     assert "robot panda" in run("fk", "--robot", "panda", "--q", "0,0,0,-1.5,0,1.5,0").stdout

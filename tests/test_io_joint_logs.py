@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.config import JointsSource
-from pipeline.errors import InputError
-from pipeline.io.joint_logs import read_joint_log, read_joints
+from cobot_calib.config import JointsSource
+from cobot_calib.errors import InputError
+from cobot_calib.io.joint_logs import read_joint_log, read_joints
 from conftest import assert_input_error
 
 ROOT = Path(__file__).resolve().parents[1]

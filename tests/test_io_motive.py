@@ -10,10 +10,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pipeline.config import MocapSource
-from pipeline.errors import InputError
-from pipeline.geometry import quat_to_matrix
-from pipeline.io.motive import (Q_WORLD_FILE, R_WORLD_FILE, parse_capture_start, read_mocap,
+from cobot_calib.config import MocapSource
+from cobot_calib.errors import InputError
+from cobot_calib.geometry import quat_to_matrix
+from cobot_calib.io.motive import (Q_WORLD_FILE, R_WORLD_FILE, parse_capture_start, read_mocap,
                                 read_motive)
 
 ROOT = Path(__file__).resolve().parents[1]

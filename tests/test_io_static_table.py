@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.config import StaticTable
-from pipeline.errors import InputError
-from pipeline.io.static_table import read_static, read_static_table
+from cobot_calib.config import StaticTable
+from cobot_calib.errors import InputError
+from cobot_calib.io.static_table import read_static, read_static_table
 from conftest import assert_input_error
 
 ROOT = Path(__file__).resolve().parents[1]

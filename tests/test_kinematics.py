@@ -6,17 +6,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pipeline.kinematics import (convert, dh_from_axes, dh_transform, fk, frame_jacobian, frames,
+from cobot_calib.kinematics import (convert, dh_from_axes, dh_transform, fk, frame_jacobian, frames,
                                  identification_jacobian, joint_axes, model_from_axes,
                                  point_jacobian, pose_error, pose_errors, to_modified, to_standard,
                                  tool_points)
-from pipeline.io.models import load_model
+from cobot_calib.io.models import load_model
 from strategies import robot_models
 
 seeds = st.integers(0, 2**32 - 1)
 
 
-# the elementary transforms, written here independently of pipeline.kinematics.dh
+# the elementary transforms, written here independently of cobot_calib.kinematics.dh
 def Rx(a):
     c, s = np.cos(a), np.sin(a)
     return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])

@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline.errors import InputError
-from pipeline.kinematics import fk, tool_points
-from pipeline.io.models import export_model, load_model, model_to_dict, write_model_yaml
-from pipeline.io.models import dump_model_yaml
+from cobot_calib.errors import InputError
+from cobot_calib.kinematics import fk, tool_points
+from cobot_calib.io.models import export_model, load_model, model_to_dict, write_model_yaml
+from cobot_calib.io.models import dump_model_yaml
 
 
 @pytest.mark.parametrize("robot", ["panda", "panda_craig", "aubo_i5"])

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.io.motive_writer import (MarkerTrack, RigidBodyTrack, TakeInfo, frame_times,
+from cobot_calib.io.motive_writer import (MarkerTrack, RigidBodyTrack, TakeInfo, frame_times,
                                        motive_time_text, write_motive_csv)
 
 META_KEYS = ["Format Version", "Take Name", "Take Notes", "Capture Frame Rate", "Export Frame Rate",

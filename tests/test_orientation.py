@@ -8,17 +8,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pipeline.catalog import Catalog, packaged
-from pipeline.geometry import make_transform
-from pipeline.identify.validation import orientation_errors
-from pipeline.io.models import load_model
-from pipeline.io.parquet import read_parquet
-from pipeline.kinematics import fk_last
-from pipeline.simulate.config import load_simulation_config
-from pipeline.simulate.sessions import simulate_all
-from pipeline.simulate.truth import load_truth
-from pipeline.stages.base import average_orientations, tool_orientations
-from pipeline.stages.clean import Window
+from cobot_calib.catalog import Catalog, packaged
+from cobot_calib.geometry import make_transform
+from cobot_calib.identify.validation import orientation_errors
+from cobot_calib.io.models import load_model
+from cobot_calib.io.parquet import read_parquet
+from cobot_calib.kinematics import fk_last
+from cobot_calib.simulate.config import load_simulation_config
+from cobot_calib.simulate.sessions import simulate_all
+from cobot_calib.simulate.truth import load_truth
+from cobot_calib.stages.base import average_orientations, tool_orientations
+from cobot_calib.stages.clean import Window
 from synthetic import perturbed
 
 PANDA = load_model("panda")
@@ -114,7 +114,7 @@ def simulated(tmp_path_factory):
                  raw)                                     # the grid session only (a second)
     config = root / "pipeline.yaml"
     config.write_text("robot: panda\ndatasets:\n  G: {method: mocap, sessions: [grid]}\nvalidation: [grid]\n")
-    from pipeline.cli import cli
+    from cobot_calib.cli import cli
 
     res = CliRunner().invoke(cli, ["run", "--config", str(config), "--raw", str(raw), "--processed",
                                    str(root / "processed"), "--reports", str(root / "reports"),
@@ -126,7 +126,7 @@ def simulated(tmp_path_factory):
 def test_window_orientations_match_the_true_robot(simulated):
     """The true robot's flange orientation, with the body fitted on the flange, reproduces
     every window's measured orientation to the marker noise; the nominal robot does not."""
-    from pipeline.tasks.validate import validation_points, window_rotations
+    from cobot_calib.tasks.validate import validation_points, window_rotations
 
     cat = simulated
     truth = load_truth(cat.raw)
@@ -143,7 +143,7 @@ def test_window_orientations_match_the_true_robot(simulated):
 
 # --------------------------------------------------------------------------- identification with e_R
 def _pose_data(true, n, seed, X, noise_p=0.0, noise_r=0.0):
-    from pipeline.kinematics import tool_points
+    from cobot_calib.kinematics import tool_points
 
     rng = np.random.default_rng(seed)
     q = true.random_configurations(n, rng=rng)
@@ -157,7 +157,7 @@ def _pose_data(true, n, seed, X, noise_p=0.0, noise_r=0.0):
 def test_orientation_jacobian_matches_finite_differences():
     """Variable projection: at exact data the derivative of the residual (body rotation
     re-fitted for every parameter change) is the projected Jacobian."""
-    from pipeline.identify.orientation import orientation_residuals
+    from cobot_calib.identify.orientation import orientation_residuals
 
     true = perturbed(PANDA, seed=9).replace(T_world_base=make_transform(Rotation.from_rotvec([0.1, -0.2, 0.3]).as_matrix(),
                                                                           [0.1, 0.2, 0.3]))
@@ -176,7 +176,7 @@ def test_orientation_jacobian_matches_finite_differences():
 
 
 def test_identification_with_orientation_recovers_the_truth():
-    from pipeline.identify.least_squares import Measurements, identify
+    from cobot_calib.identify.least_squares import Measurements, identify
 
     true = perturbed(PANDA, seed=5).with_tool_points([[0.01, -0.02, 0.12], [-0.03, 0.01, 0.09], [0.02, 0.04, 0.1]])
     X = Rotation.from_rotvec([1.0, -0.5, 0.2]).as_matrix()
@@ -186,7 +186,7 @@ def test_identification_with_orientation_recovers_the_truth():
     res_p = identify(start, Measurements(q, points=pts))
     e, _ = orientation_errors(res.model, q, R)
     assert res.success and e.max() < 1e-8
-    from pipeline.kinematics import tool_points
+    from cobot_calib.kinematics import tool_points
     q_test = PANDA.random_configurations(50, rng=np.random.default_rng(8))
     for r in (res, res_p):
         assert np.abs(tool_points(r.model, q_test) - tool_points(true, q_test)).max() < 1e-8
@@ -194,7 +194,7 @@ def test_identification_with_orientation_recovers_the_truth():
 
 
 def test_orientation_lowers_the_parameter_uncertainty():
-    from pipeline.identify.least_squares import Measurements, identify
+    from cobot_calib.identify.least_squares import Measurements, identify
 
     true = perturbed(PANDA, seed=6).with_tool_points([[0.0, 0.0, 0.1]])
     X = Rotation.from_rotvec([0.3, 0.2, 0.1]).as_matrix()

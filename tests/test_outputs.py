@@ -10,9 +10,9 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.io.parquet import (field_units, file_hash, hash_sources, is_sql_name, read_parquet,
+from cobot_calib.io.parquet import (field_units, file_hash, hash_sources, is_sql_name, read_parquet,
                                  recording_reads, resolve_units, sql_name, write_parquet)
-from pipeline.tasks import columns as C
+from cobot_calib.tasks import columns as C
 
 duckdb = pytest.importorskip("duckdb")   # in the test extra; skip only in a bare install
 
@@ -180,7 +180,7 @@ def test_a_recording_reads_back_as_a_dataframe(tmp_path):
     pytest.importorskip("datafusion")       # rerun-sdk[catalog], in the test extra
     import rerun as rr
 
-    from pipeline.report.rerun_writer import recording
+    from cobot_calib.report.rerun_writer import recording
 
     t = np.arange(6) / 240.0
     q = np.random.default_rng(1).normal(size=(6, 2))

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline.io.models import load_model
-from pipeline.dag.run import run_pipeline
+from cobot_calib.io.models import load_model
+from cobot_calib.dag.run import run_pipeline
 from synthetic import perturbed, socket_configurations
 
 BALL = [0.0, 0.0, 0.15]
@@ -103,8 +103,8 @@ def test_prior_is_used_and_reported(project):
 
 
 def test_prior_on_a_method_without_it_is_a_config_error(tmp_path):
-    from pipeline.config import PipelineFile, load_yaml
-    from pipeline.errors import InputError
+    from cobot_calib.config import PipelineFile, load_yaml
+    from cobot_calib.errors import InputError
     path = tmp_path / "p.yaml"
     path.write_text(yaml.safe_dump({"datasets": {"G": {"method": "geometric", "sessions": ["c1"],
                                                        "prior": {"length": 1e-3, "angle": 1e-3}}}}))
@@ -156,13 +156,13 @@ def test_broken_session_fails_its_datasets_only(project, tmp_path, capsys):
 
 
 def test_cli_run_exit_codes(project, tmp_path):
-    out = subprocess.run([sys.executable, "-m", "pipeline", "run", "--config", str(project / "pipeline.yaml"),
+    out = subprocess.run([sys.executable, "-m", "cobot_calib", "run", "--config", str(project / "pipeline.yaml"),
                           "--raw", str(project / "raw"), "--processed", str(project / "processed"),
                           "--reports", str(project / "reports"), "--quiet"], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     bad = tmp_path / "bad.yaml"
     bad.write_text("robot: panda\ndatasets: {P1: {method: closed_chain, sesions: [a]}}\n")
-    out = subprocess.run([sys.executable, "-m", "pipeline", "run", "--config", str(bad), "--raw", str(project / "raw")],
+    out = subprocess.run([sys.executable, "-m", "cobot_calib", "run", "--config", str(bad), "--raw", str(project / "raw")],
                          capture_output=True, text=True)
     assert out.returncode == 2 and "datasets.P1.sesions" in out.stderr
 
@@ -170,15 +170,15 @@ def test_cli_run_exit_codes(project, tmp_path):
 def test_evaluate_and_check_commands(project):
     args = ["--config", str(project / "pipeline.yaml"), "--raw", str(project / "raw"),
             "--processed", str(project / "processed")]
-    out = subprocess.run([sys.executable, "-m", "pipeline", "evaluate", "--model",
+    out = subprocess.run([sys.executable, "-m", "cobot_calib", "evaluate", "--model",
                           str(project / "reports/Pall/model.yaml"), "--on", "P1", *args], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert "sph_P1_r1" in out.stdout and "sph_P1_r2" in out.stdout
-    nominal = subprocess.run([sys.executable, "-m", "pipeline", "evaluate", "--model", "panda", "--on", "sph_P1_r1",
+    nominal = subprocess.run([sys.executable, "-m", "cobot_calib", "evaluate", "--model", "panda", "--on", "sph_P1_r1",
                               *args], capture_output=True, text=True)
     mean = lambda text: float(next(l for l in text.splitlines() if l.startswith("sph_P1_r1")).split()[2])
     assert mean(out.stdout) < 0.2 * mean(nominal.stdout)
-    chk = subprocess.run([sys.executable, "-m", "pipeline", "check", "sph_P1_r1", "--raw", str(project / "raw"),
+    chk = subprocess.run([sys.executable, "-m", "cobot_calib", "check", "sph_P1_r1", "--raw", str(project / "raw"),
                           "--reports", str(project / "reports/check")], capture_output=True, text=True)
     assert chk.returncode in (0, 1), chk.stderr
     assert "Joint-range coverage" in chk.stdout and (project / "reports/check/sph_P1_r1_coverage.png").exists()
@@ -187,8 +187,8 @@ def test_evaluate_and_check_commands(project):
 def test_config_typo_suggests_the_key(tmp_path):
     """Unknown keys anywhere in pipeline.yaml (inside a dataset too) name the key path and the
     closest allowed key — the same messages as every other YAML file."""
-    from pipeline.config import PipelineFile, load_yaml
-    from pipeline.errors import InputError
+    from cobot_calib.config import PipelineFile, load_yaml
+    from cobot_calib.errors import InputError
     path = tmp_path / "p.yaml"
     path.write_text("datasets:\n  P1: {method: closed_chain, sessions: [a], distnces: []}\nvalidaton: [x]\n")
     with pytest.raises(InputError) as info:
@@ -211,7 +211,7 @@ def test_check_dataset_with_poor_coverage_suggests_a_prior(tmp_path):
     (tmp_path / "pipeline.yaml").write_text(yaml.safe_dump(cfg))
     outs = {}
     for ds in cfg["datasets"]:
-        out = subprocess.run([sys.executable, "-m", "pipeline", "check", ds, "--raw", str(raw), "--config",
+        out = subprocess.run([sys.executable, "-m", "cobot_calib", "check", ds, "--raw", str(raw), "--config",
                               str(tmp_path / "pipeline.yaml"), "--reports", str(tmp_path / "check")],
                              capture_output=True, text=True)
         assert out.returncode == 1, out.stderr

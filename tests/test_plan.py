@@ -10,19 +10,19 @@ from click.testing import CliRunner
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.apps.aubo.cli import command
-from pipeline.apps.aubo.planners import make_setup, plan_straight
-from pipeline.apps.aubo.rrt import rrt_connect
-from pipeline.apps.aubo.straight_line import poses, straight_line
-from pipeline.apps.aubo.trajectory import arclength_resample, densify, segment_deviation, spread, time_law
-from pipeline.catalog import packaged
-from pipeline.errors import InputError
-from pipeline.kinematics import fk
-from pipeline.kinematics.ik_aubo import ik
-from pipeline.kinematics.pose_error import pose_errors
+from cobot_calib.apps.aubo.cli import command
+from cobot_calib.apps.aubo.planners import make_setup, plan_straight
+from cobot_calib.apps.aubo.rrt import rrt_connect
+from cobot_calib.apps.aubo.straight_line import poses, straight_line
+from cobot_calib.apps.aubo.trajectory import arclength_resample, densify, segment_deviation, spread, time_law
+from cobot_calib.catalog import packaged
+from cobot_calib.errors import InputError
+from cobot_calib.kinematics import fk
+from cobot_calib.kinematics.ik_aubo import ik
+from cobot_calib.kinematics.pose_error import pose_errors
 
 ROOT = Path(__file__).resolve().parent.parent
-SHIPPED = packaged("plans", "screws.yaml")     # pipeline/data/plans/screws.yaml
+SHIPPED = packaged("plans", "screws.yaml")     # cobot_calib/data/plans/screws.yaml
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +104,7 @@ def test_unreachable_waypoint_names_the_screw(tmp_path):
 
 
 def test_unreachable_waypoint_exit_code_2(tmp_path, capsys):
-    from pipeline.cli import main
+    from cobot_calib.cli import main
     path = write_plan(tmp_path, lambda d: d["screws"].__setitem__(5, [1.6, -0.19, 0.10]))
     with pytest.raises(SystemExit) as ex:
         main(["plan", "--plan", str(path), "--out", str(tmp_path / "out"), "--seeds", "1"])

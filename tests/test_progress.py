@@ -13,10 +13,10 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
-from pipeline.catalog import Catalog
-from pipeline.dag import progress as P
-from pipeline.dag import runner
-from pipeline.dag.runner import Context, Task, explain, run_graph, task_line
+from cobot_calib.catalog import Catalog
+from cobot_calib.dag import progress as P
+from cobot_calib.dag import runner
+from cobot_calib.dag.runner import Context, Task, explain, run_graph, task_line
 
 COLOUR = re.compile(r"\x1b\[[0-9;]*m")
 
@@ -203,8 +203,8 @@ def test_run_graph_reports_every_start_and_end_to_the_progress(small, scheduler,
 
 # --------------------------------------------------------------------------- pipeline run --dry-run
 def _static_project(root: Path) -> Path:
-    from pipeline.io.models import load_model
-    from pipeline.kinematics import tool_points
+    from cobot_calib.io.models import load_model
+    from cobot_calib.kinematics import tool_points
 
     model = load_model("panda").with_tool_points([[0.0, 0.0, 0.1]])
     q = model.random_configurations(30, rng=0, margin=0.1)
@@ -222,7 +222,7 @@ def _static_project(root: Path) -> Path:
 
 
 def test_dry_run_lists_what_would_run_and_writes_nothing(tmp_path):
-    from pipeline.cli import cli
+    from cobot_calib.cli import cli
 
     cfg = _static_project(tmp_path)
     args = ["run", "--dry-run", "--config", str(cfg), "--raw", str(tmp_path / "raw"),
@@ -245,7 +245,7 @@ def test_dry_run_lists_what_would_run_and_writes_nothing(tmp_path):
 
 # --------------------------------------------------------------------------- figures only for what changed
 def test_a_figure_is_drawn_again_only_when_its_data_or_file_changed(tmp_path):
-    from pipeline.report import plots as R
+    from cobot_calib.report import plots as R
 
     state = tmp_path / "state" / "figures.json"
     sets = {"A": {"nominal": np.linspace(1e-4, 2e-3, 50), "X pooled": np.linspace(1e-5, 2e-4, 50)}}
@@ -273,7 +273,7 @@ def test_a_figure_is_drawn_again_only_when_its_data_or_file_changed(tmp_path):
 
 
 def test_shell_completion_offers_commands_and_options(monkeypatch, capsys):
-    from pipeline.cli import cli
+    from cobot_calib.cli import cli
 
     for words, cword, expected in (("pipeline ru", "1", "run"), ("pipeline run --dr", "2", "--dry-run")):
         monkeypatch.setenv("_PIPELINE_COMPLETE", "bash_complete")

@@ -85,11 +85,11 @@ def test_mukca_one_placement_makes_fk_consistent_on_the_others(real):
             else:
                 assert model < 0.3e-3 and model < nominal / 10, (train, val)   # held out: 0.18–0.27 mm
     # the pipeline's distance table against FK computed here from the raw joints and model.yaml
-    from pipeline.config import SessionFile, load_yaml
-    from pipeline.io.joint_logs import read_joints
-    from pipeline.kinematics import tool_points
-    from pipeline.kinematics.gravity import effective_joints
-    from pipeline.io.models import load_model
+    from cobot_calib.config import SessionFile, load_yaml
+    from cobot_calib.io.joint_logs import read_joints
+    from cobot_calib.kinematics import tool_points
+    from cobot_calib.kinematics.gravity import effective_joints
+    from cobot_calib.io.models import load_model
     rows = {(r["model"], r["validation"]): r for r in real["out"]["extras"]["mukca_panda_3"]}
     checked = 0
     for (model, val), r in rows.items():
@@ -149,16 +149,16 @@ def test_mukca_identifiability_is_chosen_by_the_pipeline(real):
 def test_mukca_plain_gauge_predicts_as_the_hand_written_one(real):
     """The hand-written gauge used before (PANDA_FIX_BEFORE) and the automatic one give the
     same predictions on a held-out placement (rigid motions aside)."""
-    from pipeline.geometry import fit_rigid_transform, transform_points
-    from pipeline.identify.least_squares import Measurements, identify
-    from pipeline.io.models import load_model
-    from pipeline.kinematics import tool_points
+    from cobot_calib.geometry import fit_rigid_transform, transform_points
+    from cobot_calib.identify.least_squares import Measurements, identify
+    from cobot_calib.io.models import load_model
+    from cobot_calib.kinematics import tool_points
 
     nominal = load_model(real["root"] / "configs/panda_mukca.yaml")
     plain = load_model(real["root"] / "reports/mukca_panda_3/panda_3__backleft/model.yaml")
     q = [np.loadtxt(EXTERNAL / f"mukca_sockets/panda_3/backleft/hole_{h}.csv", delimiter=",") for h in (0, 1)]
     meas = Measurements(np.vstack(q), socket=np.repeat([0, 1], [len(q[0]), len(q[1])]), distances=((0, 1, 0.05),))
-    from pipeline.kinematics.gravity import effective_joints, inertials_of
+    from cobot_calib.kinematics.gravity import effective_joints, inertials_of
     # the config's single-placement datasets carry `compliance: true`: the hand-written gauge too
     hand = identify(nominal, meas, fix=real["ms"].PANDA_FIX_BEFORE, compliance=inertials_of(nominal)).model
     held = np.vstack([np.loadtxt(EXTERNAL / f"mukca_sockets/panda_3/frontright/hole_{h}.csv", delimiter=",") for h in (0, 1)])
@@ -170,8 +170,8 @@ def test_mukca_plain_gauge_predicts_as_the_hand_written_one(real):
 def test_mukca_calibration_is_robot_specific(real):
     """Negative control: the panda_3 model on another robot's data (panda_2) stays millimetres
     off (it removes only the error these Panda setups share), >10× worse than on panda_3 itself."""
-    from pipeline.kinematics import tool_points
-    from pipeline.io.models import load_model
+    from cobot_calib.kinematics import tool_points
+    from cobot_calib.io.models import load_model
 
     m = load_model(real["root"] / "reports/mukca_panda_3/panda_3__all/model.yaml")
     nominal = load_model(real["root"] / "configs/panda_mukca.yaml")

@@ -1,5 +1,5 @@
 """The shared report helpers: Markdown tables, figure set-up, the Rerun writer
-(pipeline/report/markdown.py, figures.py, rerun_writer.py)."""
+(cobot_calib/report/markdown.py, figures.py, rerun_writer.py)."""
 from __future__ import annotations
 
 import re
@@ -10,9 +10,9 @@ import pandas as pd
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from pipeline.report.figures import new_figure, save_figure
-from pipeline.report.markdown import frame_table, table
-from pipeline.report.rerun_writer import recording, recording_id
+from cobot_calib.report.figures import new_figure, save_figure
+from cobot_calib.report.markdown import frame_table, table
+from cobot_calib.report.rerun_writer import recording, recording_id
 
 
 def parse_row(line: str) -> list[str]:

@@ -1,4 +1,4 @@
-"""The Markdown reports and their figures (pipeline/report/summary.py, plots.py) on the real
+"""The Markdown reports and their figures (cobot_calib/report/summary.py, plots.py) on the real
 pipeline run over the simulator's small preset: the tables parse back to the numbers in
 processed/results/, the PNGs exist and are not empty, a failing dataset is reported."""
 import json
@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from pipeline.dag.run import run_pipeline
+from cobot_calib.dag.run import run_pipeline
 from conftest import simulate_small
 
 MM = 1e3
@@ -206,8 +206,8 @@ def test_repetition_deltas_and_identifiability(run):
 
 
 def test_joint_coverage_table_is_joint_coverage(run):
-    from pipeline.identify.validation import joint_coverage
-    from pipeline.io.models import load_model
+    from cobot_calib.identify.validation import joint_coverage
+    from cobot_calib.io.models import load_model
 
     root, _, cfg = run
     model = load_model("panda")
@@ -251,7 +251,7 @@ def test_figures_exist_and_are_not_trivial(run):
 
 
 def test_renderer_draws_here_and_in_workers_and_reports_errors(tmp_path):
-    from pipeline.report import plots as P
+    from cobot_calib.report import plots as P
 
     sets = {"A": {"nominal": np.linspace(1e-4, 2e-3, 50), "X pooled": np.linspace(1e-5, 2e-4, 50)}}
     for workers in (0, 2):

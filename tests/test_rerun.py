@@ -14,16 +14,16 @@ import pandas as pd
 import pytest
 import yaml
 
-from pipeline import catalog as C
-from pipeline.dag import graph, runner
-from pipeline.tasks.scope import Scope
-from pipeline.config import PipelineFile, load_yaml
-from pipeline.io.parquet import read_parquet, write_parquet
-from pipeline.kinematics import joint_axes, tool_points
-from pipeline.io.models import load_model, write_model_yaml
-from pipeline.report import rerun_rec as R
-from pipeline.simulate.config import load_simulation_config
-from pipeline.simulate.sessions import simulate_all
+from cobot_calib import catalog as C
+from cobot_calib.dag import graph, runner
+from cobot_calib.tasks.scope import Scope
+from cobot_calib.config import PipelineFile, load_yaml
+from cobot_calib.io.parquet import read_parquet, write_parquet
+from cobot_calib.kinematics import joint_axes, tool_points
+from cobot_calib.io.models import load_model, write_model_yaml
+from cobot_calib.report import rerun_rec as R
+from cobot_calib.simulate.config import load_simulation_config
+from cobot_calib.simulate.sessions import simulate_all
 from synthetic import perturbed
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -154,7 +154,7 @@ def test_error_series_and_arrows_are_the_validation_errors(project):
         np.testing.assert_allclose(np.concatenate(column(series, "Scalars:scalars")), e[keep])
     # the arrows are what validation measured: ‖predicted − target‖ = error, ×ARROW_SCALE, ending on the target
     pooled = next(m for m in load_yaml_payload(ctx, "P1")["models"] if m["label"] == "pooled")
-    from pipeline.tasks.validate import validation_points    # recomputed here, independently of the recording
+    from cobot_calib.tasks.validate import validation_points    # recomputed here, independently of the recording
     g = validation_points(cat, load_model(pooled["model_yaml"]), "sph_P2_r1", pooled["frame"],
                           pooled["tool_nominal"], pooled.get("align") or "auto")
     e = errors[(errors.validation == "sph_P2_r1") & (errors.model == "pooled")]["error"].to_numpy()
@@ -233,7 +233,7 @@ def record(path, fn, *args):
 
 
 def test_mocap_session_markers_base_frame_and_tool_points(project, tmp_path):
-    from pipeline.geometry import make_transform, rodrigues
+    from cobot_calib.geometry import make_transform, rodrigues
 
     ctx, _ = project
     cat = scratch(ctx.catalog, tmp_path, "rsa", ["mocap", "joints"])

@@ -10,12 +10,12 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.config import DatasetSpec
-from pipeline.identify.least_squares import Measurements
-from pipeline.identify.selection import cross_validate, grouped_folds
-from pipeline.io.models import load_model
-from pipeline.kinematics import tool_points
-from pipeline.tasks.methods import cv_groups, cv_ladder
+from cobot_calib.config import DatasetSpec
+from cobot_calib.identify.least_squares import Measurements
+from cobot_calib.identify.selection import cross_validate, grouped_folds
+from cobot_calib.io.models import load_model
+from cobot_calib.kinematics import tool_points
+from cobot_calib.tasks.methods import cv_groups, cv_ladder
 
 
 @settings(max_examples=60, deadline=None)
@@ -95,11 +95,11 @@ def test_select_cv_through_pipeline_run(tmp_path):
     """A ``select: cv`` dataset: the report's CV table (every candidate, the winner and why),
     the selection in model.yaml's source, the winner is the lowest CV RMS; validation sets are
     not read for it (the selection does not change when the validation list does)."""
-    from pipeline.dag.run import run_pipeline
+    from cobot_calib.dag.run import run_pipeline
 
     raw = tmp_path / "raw"
     for extra in ([], ["--pipeline-config", str(tmp_path / "full.yaml")]):
-        out = subprocess.run([sys.executable, "-m", "pipeline", "simulate", "--small", "--raw", str(raw), *extra],
+        out = subprocess.run([sys.executable, "-m", "cobot_calib", "simulate", "--small", "--raw", str(raw), *extra],
                              capture_output=True, text=True)
         assert out.returncode == 0, out.stderr
     cfg = yaml.safe_load((tmp_path / "full.yaml").read_text())
@@ -127,7 +127,7 @@ def test_check_suggests_select_cv_for_a_small_dataset(monkeypatch, tmp_path):
     not once the dataset has it, nor for a large one."""
     from types import SimpleNamespace
 
-    from pipeline.report import check as C
+    from cobot_calib.report import check as C
 
     panda = load_model("panda")
     n = {"rows": 40}

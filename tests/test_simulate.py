@@ -16,18 +16,18 @@ import pytest
 from click.testing import CliRunner
 from scipy.interpolate import CubicSpline
 
-from pipeline.catalog import packaged
-from pipeline.config import PipelineFile, SessionFile, load_yaml
-from pipeline.geometry import transform_points
-from pipeline.kinematics import tool_points
-from pipeline.simulate.cli import command
-from pipeline.simulate.config import load_simulation_config
-from pipeline.simulate.sessions import default_pipeline_config, pipeline_config_text, simulate_all
-from pipeline.simulate.truth import load_truth
+from cobot_calib.catalog import packaged
+from cobot_calib.config import PipelineFile, SessionFile, load_yaml
+from cobot_calib.geometry import transform_points
+from cobot_calib.kinematics import tool_points
+from cobot_calib.simulate.cli import command
+from cobot_calib.simulate.config import load_simulation_config
+from cobot_calib.simulate.sessions import default_pipeline_config, pipeline_config_text, simulate_all
+from cobot_calib.simulate.truth import load_truth
 from test_motive_writer import grammar
 
 ROOT = Path(__file__).resolve().parent.parent
-CONFIG = packaged("simulation.yaml")           # pipeline/data/simulation.yaml
+CONFIG = packaged("simulation.yaml")           # cobot_calib/data/simulation.yaml
 MOCAP_SESSIONS = ("circles", "rsa", "grid")
 
 
@@ -182,7 +182,7 @@ def test_sphere_sessions_hold_the_ball_and_cover_the_joints(exact_raw):
 def test_sway_is_small_and_follows_the_arm(exact_raw):
     from scipy.spatial.transform import Rotation
 
-    from pipeline.geometry import invert_transform
+    from cobot_calib.geometry import invert_transform
     truth = load_truth(exact_raw)
     for name in MOCAP_SESSIONS:
         T0 = np.array(truth.sessions[name]["T_world_base_static"])
@@ -229,7 +229,7 @@ def test_pipeline_yaml_has_the_true_socket_distances(exact_raw):
 
 
 def test_config_errors_name_the_key(tmp_path):
-    from pipeline.errors import InputError
+    from cobot_calib.errors import InputError
     bad = tmp_path / "sim.yaml"
     bad.write_text(CONFIG.read_text().replace("  noise_sigma: 1.0e-4", "  noise_sigmaa: 1.0e-4"))
     with pytest.raises(InputError, match="mocap.noise_sigmaa"):
@@ -241,7 +241,7 @@ def test_config_errors_name_the_key(tmp_path):
 def test_rosbag_joint_log_round_trip(tmp_path):
     from rosbags.highlevel import AnyReader
 
-    from pipeline.io.joint_log_writer import write_joint_rosbag
+    from cobot_calib.io.joint_log_writer import write_joint_rosbag
     t = 3.0 + np.arange(50) / 1000
     q = np.random.default_rng(0).normal(size=(50, 7))
     names = [f"joint{i}" for i in range(1, 8)]
@@ -268,7 +268,7 @@ def test_rerun_replaces_only_simulated_sessions(tmp_path):
 
 
 def test_make_all_keeps_existing_recordings(tmp_path):
-    from pipeline.simulate.cli import simulate_default
+    from cobot_calib.simulate.cli import simulate_default
     (tmp_path / "lab_take").mkdir()
     (tmp_path / "lab_take" / "session.yaml").write_text("robot: panda\nkind: static\ntable: {file: t.csv}\n")
     assert simulate_default(tmp_path) is False

@@ -2,9 +2,9 @@
 another tool gets the ball offset fitted on a sphere set, exactly as the tool on mocap sets."""
 import numpy as np
 
-from pipeline.identify.validation import closed_chain_errors, scored_sphere_model
-from pipeline.io.models import load_model
-from pipeline.kinematics import tool_points
+from cobot_calib.identify.validation import closed_chain_errors, scored_sphere_model
+from cobot_calib.io.models import load_model
+from cobot_calib.kinematics import tool_points
 from synthetic import perturbed, socket_configurations
 
 BALL = np.array([0.002, -0.001, 0.157])

@@ -1,4 +1,4 @@
-"""Base frames per sample (pipeline.stages.base, METHOD.md §2 eq. 3.1–3.8): exact on
+"""Base frames per sample (cobot_calib.stages.base, METHOD.md §2 eq. 3.1–3.8): exact on
 noise-free markers, per-sample sway, the joint-1 correction and the auxiliary frame."""
 import numpy as np
 import pytest
@@ -6,11 +6,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pipeline.geometry import invert_transform, make_transform, matrix_to_quat, transform_points
-from pipeline.identify.geometric import base_correction
-from pipeline.kinematics import joint_axes
-from pipeline.io.models import load_model
-from pipeline.stages.base import (BASE_MARKERS, apply_correction, auxiliary_base_in_body, auxiliary_frames,
+from cobot_calib.geometry import invert_transform, make_transform, matrix_to_quat, transform_points
+from cobot_calib.identify.geometric import base_correction
+from cobot_calib.kinematics import joint_axes
+from cobot_calib.io.models import load_model
+from cobot_calib.stages.base import (BASE_MARKERS, apply_correction, auxiliary_base_in_body, auxiliary_frames,
                                   base_frames, body_poses, frame_errors, learn_layout, plate_frames,
                                   rigid_frames, smooth_frames, to_base)
 

@@ -1,4 +1,4 @@
-"""Marker cleaning and static windows (pipeline.stages.clean): gaps, spikes, label swaps,
+"""Marker cleaning and static windows (cobot_calib.stages.clean): gaps, spikes, label swaps,
 low-pass, static windows — each against a known injected artefact."""
 import numpy as np
 import pytest
@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pipeline.stages.clean import (CleanParams, average_windows, clean_markers, fill_gaps, lowpass,
+from cobot_calib.stages.clean import (CleanParams, average_windows, clean_markers, fill_gaps, lowpass,
                                    runs, static_windows, velocity_spikes)
 
 RATE = 240.0
@@ -187,12 +187,12 @@ def test_lowpass_respects_gaps_and_is_off_by_default():
 
 
 def test_one_lowpass_for_clean_and_sync():
-    """pipeline.stages.filters: the ``"sample"`` ends are scipy's own ``filtfilt(b, a, x)``
+    """cobot_calib.stages.filters: the ``"sample"`` ends are scipy's own ``filtfilt(b, a, x)``
     (what the sync's speed signal always did), the ``"line"`` ends the cleaning's padding;
     both zero-phase Butterworth, differing only near the ends."""
     from scipy.signal import butter, filtfilt
 
-    from pipeline.stages.filters import zero_phase_lowpass
+    from cobot_calib.stages.filters import zero_phase_lowpass
     rng = np.random.default_rng(3)
     t = np.arange(3000) / 200.0
     x = np.column_stack([np.sin(t), 0.3 * t, np.cos(2 * t)]) + rng.normal(0, 1e-3, (3000, 3))
@@ -272,7 +272,7 @@ def test_sliding_nanmedian_equals_numpy(seed, w, p_nan):
 
     from numpy.lib.stride_tricks import sliding_window_view
 
-    from pipeline.stages.clean import _sliding_nanmedian
+    from cobot_calib.stages.clean import _sliding_nanmedian
     rng = np.random.default_rng(seed)
     v = rng.normal(size=(200, 3))
     v[rng.random(v.shape) < p_nan] = np.nan

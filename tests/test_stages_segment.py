@@ -1,10 +1,10 @@
-"""Segmentation (pipeline.stages.segment): single-joint sweeps of a C log, static windows of
+"""Segmentation (cobot_calib.stages.segment): single-joint sweeps of a C log, static windows of
 R/G logs."""
 import numpy as np
 import pytest
 
-from pipeline.stages.clean import static_windows
-from pipeline.stages.segment import (SEGMENT_COLUMNS, SegmentParams, joint_segments, longest_per_joint,
+from cobot_calib.stages.clean import static_windows
+from cobot_calib.stages.segment import (SEGMENT_COLUMNS, SegmentParams, joint_segments, longest_per_joint,
                                      segment_columns, static_segments)
 
 RATE = 1000.0

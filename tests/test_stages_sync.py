@@ -1,4 +1,4 @@
-"""Clock sync (pipeline.stages.sync): offset and drift from the motion, quality flags,
+"""Clock sync (cobot_calib.stages.sync): offset and drift from the motion, quality flags,
 resampling.
 
 The synthetic sessions are built with the clock written out here, independently of the code
@@ -12,10 +12,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.interpolate import CubicSpline
 
-from pipeline.kinematics import tool_points
-from pipeline.io.models import load_model
-from pipeline.simulate.clocks import robot_sample_times
-from pipeline.stages.sync import (ClockModel, SpeedSignal, SyncParams, _masked_ncc, estimate_clock,
+from cobot_calib.kinematics import tool_points
+from cobot_calib.io.models import load_model
+from cobot_calib.simulate.clocks import robot_sample_times
+from cobot_calib.stages.sync import (ClockModel, SpeedSignal, SyncParams, _masked_ncc, estimate_clock,
                                   estimate_clock_from_speeds, resample_joints, tool_speed)
 
 HOME = np.array([0.0, -0.4, 0.0, -2.0, 0.0, 1.7, 0.785])

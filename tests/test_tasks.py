@@ -7,11 +7,11 @@ import typing
 import pytest
 import yaml
 
-from pipeline.catalog import Catalog
-from pipeline.config import DatasetSpec, PipelineFile, load_yaml
-from pipeline.dag import graph, runner
-from pipeline.tasks import methods
-from pipeline.tasks.records import ModelRecord
+from cobot_calib.catalog import Catalog
+from cobot_calib.config import DatasetSpec, PipelineFile, load_yaml
+from cobot_calib.dag import graph, runner
+from cobot_calib.tasks import methods
+from cobot_calib.tasks.records import ModelRecord
 
 SESSION = """robot: panda
 kind: sphere

@@ -7,11 +7,11 @@ import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
 
-from pipeline.catalog import Catalog
-from pipeline.geometry import invert_transform, make_transform
-from pipeline.io.parquet import write_parquet
-from pipeline.report import plots as P
-from pipeline.report.summary import FIGURES, dataset_report
+from cobot_calib.catalog import Catalog
+from cobot_calib.geometry import invert_transform, make_transform
+from cobot_calib.io.parquet import write_parquet
+from cobot_calib.report import plots as P
+from cobot_calib.report.summary import FIGURES, dataset_report
 
 
 @pytest.fixture

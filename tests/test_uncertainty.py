@@ -1,4 +1,4 @@
-"""Workspace uncertainty of an identified model (pipeline.identify.uncertainty) against
+"""Workspace uncertainty of an identified model (cobot_calib.identify.uncertainty) against
 independent truths: rigid motions, Monte Carlo over parameters and over noise draws."""
 import numpy as np
 import pytest
@@ -6,12 +6,12 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pipeline.geometry import make_transform
-from pipeline.identify import uncertainty as U
-from pipeline.identify.least_squares import Measurements, identify
-from pipeline.kinematics import tool_points
-from pipeline.kinematics.fk import tool_points_swarm
-from pipeline.io.models import load_model
+from cobot_calib.geometry import make_transform
+from cobot_calib.identify import uncertainty as U
+from cobot_calib.identify.least_squares import Measurements, identify
+from cobot_calib.kinematics import tool_points
+from cobot_calib.kinematics.fk import tool_points_swarm
+from cobot_calib.io.models import load_model
 from strategies import robot_models
 from synthetic import perturbed
 

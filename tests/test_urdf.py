@@ -10,11 +10,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pipeline.errors import InputError
-from pipeline.geometry import make_transform
-from pipeline.kinematics import fk, tool_points
-from pipeline.io.models import load_model
-from pipeline.io.urdf import (calibrated_urdf, export_calibrated_urdf, model_from_urdf, parse_urdf, to_urdf,
+from cobot_calib.errors import InputError
+from cobot_calib.geometry import make_transform
+from cobot_calib.kinematics import fk, tool_points
+from cobot_calib.io.models import load_model
+from cobot_calib.io.urdf import (calibrated_urdf, export_calibrated_urdf, model_from_urdf, parse_urdf, to_urdf,
                               write_calibrated_urdf)
 from strategies import robot_models
 
@@ -62,7 +62,7 @@ def test_export_loads_in_yourdfpy_and_round_trips(tmp_path_factory, model):
     q = model.random_configurations(20, rng=3)
     assert np.abs(yourdfpy_fk(path, model, q, "tool", "world") - fk(model, q)).max() < 1e-9
     tp = yourdfpy_fk(path, model, q[:3], "tool_point_1", "world")[:, :3, 3]
-    from pipeline.kinematics import tool_points
+    from cobot_calib.kinematics import tool_points
     assert np.abs(tp - tool_points(model, q[:3]).reshape(3, -1, 3)[:, 0]).max() < 1e-9
     back = model_from_urdf(path, "world", "tool")
     assert np.abs(fk(back, q) - fk(model, q)).max() < 1e-9
@@ -131,9 +131,9 @@ def test_export_inertials_land_on_the_moving_bodies(tmp_path, convention):
     must put the centre of mass and the inertia at the same place in the world."""
     import yaml
 
-    from pipeline.config import load_yaml, ModelFile
-    from pipeline.io.models import model_to_dict
-    from pipeline.kinematics import frames
+    from cobot_calib.config import load_yaml, ModelFile
+    from cobot_calib.io.models import model_to_dict
+    from cobot_calib.kinematics import frames
 
     cfg = tmp_path / "robot.yaml"
     cfg.write_text(INERTIAL_ROBOT.format(convention=convention))

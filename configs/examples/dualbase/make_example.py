@@ -24,10 +24,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pipeline.apps.dualbase.frames import nominal_points, pose_zyx
-from pipeline.apps.dualbase.multilateration import MM
-from pipeline.apps.dualbase.synthetic import synthetic_table
-from pipeline.geometry import euler_zyx, make_transform, rotation_zyx
+from cobot_calib.apps.dualbase.frames import nominal_points, pose_zyx
+from cobot_calib.apps.dualbase.multilateration import MM
+from cobot_calib.apps.dualbase.synthetic import synthetic_table
+from cobot_calib.geometry import euler_zyx, make_transform, rotation_zyx
 
 HERE = Path(__file__).resolve().parent
 SEED = 20230714

@@ -56,7 +56,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 HOLE_DISTANCE = 0.050            # m, between the two sockets of the MUKCa board
-# No fix lists: the pipeline chooses the gauge itself (pipeline.identify.least_squares._forced and
+# No fix lists: the pipeline chooses the gauge itself (cobot_calib.identify.least_squares._forced and
 # identifiability.analyse, each fixed parameter with its reason in the parameters table):
 # - theta1, d1: a rotation about / shift along the joint-1 axis moves every socket rigidly, which
 #   the free socket centres absorb exactly (closed chain: fixed before any analysis);
@@ -227,7 +227,7 @@ def read_tiago(path: Path):
 
 
 def write_tiago(ext: Path, raw: Path, configs: Path) -> Path:
-    from pipeline.io.urdf import model_from_urdf
+    from cobot_calib.io.urdf import model_from_urdf
 
     ext = ext.resolve()
     urdf = ext / "figaroh_tiago_mocap" / "tiago_upstream.urdf"
@@ -238,7 +238,7 @@ def write_tiago(ext: Path, raw: Path, configs: Path) -> Path:
     nominal = model_from_urdf(urdf, "base_link", "arm_7_link")
     # what a lab writes: the URDF only. The Qualisys base_frame body -> DH frame 0 transform and
     # the four hand-body points are unknown; the identification finds its start from the data
-    # (pipeline.identify.registration, `register="auto"` in identify()).
+    # (cobot_calib.identify.registration, `register="auto"` in identify()).
     robot = dump(configs / "tiago_mocap.yaml",
                  {"robot": "tiago_mocap",
                   "description": "TIAGo arm of the FIGAROH mocap data: tiago_upstream.urdf base_link -> arm_7_link "
@@ -296,7 +296,7 @@ def hole_distances(processed: Path, config: Path) -> list[dict]:
     and the spread around the centres (``<ds>_validation.parquet``)."""
     import pandas as pd
 
-    from pipeline.config import PipelineFile, load_yaml
+    from cobot_calib.config import PipelineFile, load_yaml
 
     cfg = load_yaml(PipelineFile, config)
     rows = []
@@ -320,10 +320,10 @@ def hole_distances(processed: Path, config: Path) -> list[dict]:
 def tiago_no_realign(raw: Path, reports: Path, config: Path) -> list[dict]:
     """TIAGo errors with the model's own world→base transform (all four files share the Qualisys
     base_frame body, so no re-registration is needed or allowed by the held-out protocol)."""
-    from pipeline.config import PipelineFile, SessionFile, load_yaml
-    from pipeline.identify.validation import mocap_errors
-    from pipeline.io.static_table import read_static
-    from pipeline.io.models import load_model
+    from cobot_calib.config import PipelineFile, SessionFile, load_yaml
+    from cobot_calib.identify.validation import mocap_errors
+    from cobot_calib.io.static_table import read_static
+    from cobot_calib.io.models import load_model
 
     cfg = load_yaml(PipelineFile, config)
     models = {}
@@ -356,7 +356,7 @@ def mukca_summary(rows: list[dict], config: Path) -> list[dict]:
     socket's centre) and hole-to-hole distance error, in-sample (its training placements),
     held out on the other placements of the same folder, and on the unit's other folder (if any),
     with the nominal model on the same held-out placements."""
-    from pipeline.config import PipelineFile, load_yaml
+    from cobot_calib.config import PipelineFile, load_yaml
 
     cfg = load_yaml(PipelineFile, config)
     place = {v: _where(cfg.datasets[v].sessions[0]) for v in cfg.validation}
@@ -396,7 +396,7 @@ def mukca_heldout(rows: list[dict], config: Path, folder: str, other_folders: bo
     unit's config, e.g. panda_3_bis for panda_3). Per model: the median over those held-out
     placements of the RMS spread (mm) and of |predicted hole distance − 50 mm|; then the typical
     training placement (median over the models) and the worst model."""
-    from pipeline.config import PipelineFile, load_yaml
+    from cobot_calib.config import PipelineFile, load_yaml
 
     cfg = load_yaml(PipelineFile, config)
     place = {v: _where(cfg.datasets[v].sessions[0]) for v in cfg.validation}
@@ -427,8 +427,8 @@ def mukca_heldout(rows: list[dict], config: Path, folder: str, other_folders: bo
 def cross_matrix(ext: Path, reports: Path, configs: Path) -> list[dict]:
     """Each folder's pooled model (its only model when it has one placement) on every folder's
     data: mean spread (mm) over all its placements — which folders behave as one robot."""
-    from pipeline.kinematics import tool_points
-    from pipeline.io.models import load_model
+    from cobot_calib.kinematics import tool_points
+    from cobot_calib.io.models import load_model
 
     placements = mukca_placements(ext.resolve())
     models = {"nominal": load_model(configs / "panda_mukca.yaml")}
@@ -499,7 +499,7 @@ def urdf_body_inertials(urdf: Path, base_link: str, joints: list[str]) -> tuple[
 
 def panda_inertials(model):
     """The MUKCa Panda's :class:`Inertials` from ``panda_inertials.yaml`` (example-robot-data)."""
-    from pipeline.kinematics.gravity import inertials_from_base
+    from cobot_calib.kinematics.gravity import inertials_from_base
 
     data = yaml.safe_load(PANDA_INERTIALS.read_text())["joints"]
     return inertials_from_base(model, [data[j]["mass"] for j in model.joint_names],
@@ -508,7 +508,7 @@ def panda_inertials(model):
 
 def tiago_inertials(model, urdf: Path):
     """TIAGo :class:`Inertials` from the URDF's own ``<inertial>`` (gravity −z of base_link)."""
-    from pipeline.kinematics.gravity import inertials_from_base
+    from cobot_calib.kinematics.gravity import inertials_from_base
 
     mass, com = urdf_body_inertials(urdf, "base_link", list(model.joint_names))
     return inertials_from_base(model, mass, com, frame="world")
@@ -523,9 +523,9 @@ def mukca_compliance(ext: Path, configs: Path, folder: str) -> dict:
     """Per single-placement model of ``folder`` (as the pipeline's datasets, plain gauge), rigid
     and with joint compliance: the median over the folder's other placements of the RMS spread
     and |Δd| (mm), then the typical (median) and the worst model — ``mukca_heldout``'s numbers."""
-    from pipeline.identify.least_squares import Measurements, identify
-    from pipeline.identify.validation import closed_chain_errors, predicted_points, socket_centres
-    from pipeline.io.models import load_model
+    from cobot_calib.identify.least_squares import Measurements, identify
+    from cobot_calib.identify.validation import closed_chain_errors, predicted_points, socket_centres
+    from cobot_calib.io.models import load_model
     nominal = load_model(configs / "panda_mukca.yaml")
     inert = panda_inertials(nominal)
     pls = mukca_placements(ext.resolve())[folder]
@@ -555,9 +555,9 @@ def mukca_compliance(ext: Path, configs: Path, folder: str) -> dict:
 def tiago_compliance(ext: Path) -> list[dict]:
     """TIAGo models fitted on the training file by the API (plain start: URDF only), rigid and
     with joint compliance; BL norm RMSE (mm) with the model's own world→base on every file."""
-    from pipeline.identify.least_squares import Measurements, identify
-    from pipeline.identify.validation import mocap_errors
-    from pipeline.io.urdf import model_from_urdf
+    from cobot_calib.identify.least_squares import Measurements, identify
+    from cobot_calib.identify.validation import mocap_errors
+    from cobot_calib.io.urdf import model_from_urdf
 
     urdf = ext.resolve() / "figaroh_tiago_mocap" / "tiago_upstream.urdf"
     nominal = model_from_urdf(urdf, "base_link", "arm_7_link")
@@ -586,13 +586,13 @@ def tiago_compliance(ext: Path) -> list[dict]:
 
 def tiago_cv(ext: Path, k: int = 5, seed: int = 0) -> dict:
     """Model selection for TIAGo by grouped K-fold CV on the training file only (one posture
-    per group; :func:`pipeline.identify.selection.cross_validate`) over the ladder registration /
+    per group; :func:`cobot_calib.identify.selection.cross_validate`) over the ladder registration /
     offsets / full / + compliance / full with a 1 mm, 0.1° prior; the winner refitted on the whole
     training file and scored (BL norm RMSE, mm, no re-registration) on every file."""
-    from pipeline.identify.least_squares import Measurements, prior_sigmas
-    from pipeline.identify.selection import cross_validate
-    from pipeline.identify.validation import mocap_errors
-    from pipeline.io.urdf import model_from_urdf
+    from cobot_calib.identify.least_squares import Measurements, prior_sigmas
+    from cobot_calib.identify.selection import cross_validate
+    from cobot_calib.identify.validation import mocap_errors
+    from cobot_calib.io.urdf import model_from_urdf
 
     urdf = ext.resolve() / "figaroh_tiago_mocap" / "tiago_upstream.urdf"
     nominal = model_from_urdf(urdf, "base_link", "arm_7_link")
@@ -634,7 +634,7 @@ def run_all(raw: Path, configs: list[Path], processed: Path, reports: Path, sche
     import importlib
     import inspect
 
-    for where in ("pipeline.dag.run", "pipeline.cli.run", "pipeline.run"):   # wherever the shell keeps it
+    for where in ("cobot_calib.dag.run", "cobot_calib.cli.run", "pipeline.run"):   # wherever the shell keeps it
         try:
             run_pipeline = importlib.import_module(where).run_pipeline
             break

@@ -1,0 +1,88 @@
+"""How well an identified model predicts positions over the joint space (METHOD.md §5–§6):
+the parameter covariance propagated to the tool points, against the size of the correction.
+
+A calibration is only meaningful where its correction (identified − nominal predictions) is
+clearly larger than its own uncertainty (:func:`expected_improvement`). Both are RMS values over random joint configurations inside
+the limits. For a closed chain, whose base pose is not observable, rigid motions of the whole
+prediction set are removed from both (they are absorbed by the socket centres; validation
+re-registers such models).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from cobot_calib.geometry import fit_rigid_transform, transform_points
+from cobot_calib.kinematics import identification_jacobian, tool_points
+from cobot_calib.kinematics.model import RobotModel
+
+N_CONFIGURATIONS = 500        # random joint configurations the RMS values are taken over
+SEED = 0                      # fixed: the same configurations for every call (deterministic reports)
+
+
+def evaluation_configurations(model: RobotModel, n: int = N_CONFIGURATIONS) -> np.ndarray:
+    """``(n, dof)`` seeded uniform random configurations inside the model's joint limits."""
+    return model.random_configurations(n, rng=SEED)
+
+
+RANK_RTOL = 1e-10             # relative size below which a rigid-motion direction moves no point
+
+
+def rigid_motion_basis(points: np.ndarray) -> np.ndarray:
+    """``(3M, r)`` orthonormal basis of the small rigid motions of ``points`` ``(M, 3)``:
+    ``δp = t + ω × p`` (translation t, rotation ω). ``r = 6`` for three or more non-collinear
+    points; collinear points (a rotation about their line moves none of them) give ``r = 5``,
+    a single point (or coincident ones) ``r = 3`` — the basis spans exactly the motions the
+    points can make, never a direction outside them."""
+    p = np.asarray(points, float)
+    A = np.zeros((len(p), 3, 6))
+    A[:, :, :3] = np.eye(3)
+    A[:, 0, 4], A[:, 0, 5] = p[:, 2], -p[:, 1]      # (ω × p)_x = ω_y p_z − ω_z p_y
+    A[:, 1, 3], A[:, 1, 5] = -p[:, 2], p[:, 0]
+    A[:, 2, 3], A[:, 2, 4] = p[:, 1], -p[:, 0]
+    A = A.reshape(-1, 6)
+    Q, R = np.linalg.qr(A)
+    diag = np.abs(np.diag(R))
+    if diag.min() > RANK_RTOL * diag.max():
+        return Q
+    # rank-deficient (QR's extra columns would be arbitrary directions): the left singular
+    # vectors of the non-zero singular values span the motions exactly
+    U_, s, _ = np.linalg.svd(A, full_matrices=False)
+    return U_[:, s > RANK_RTOL * s[0]]
+
+
+def prediction_sigma(model: RobotModel, names: list[str], cov: np.ndarray, q: np.ndarray,
+                     rigid_free: bool = False) -> float:
+    """RMS over ``q`` of the 1σ position uncertainty (m) of every tool point: ``sqrt(mean_i
+    tr(J_i C J_iᵀ))`` with ``J`` the identification Jacobian of the parameters ``names`` and
+    ``C`` their covariance (linear propagation). ``rigid_free``: rigid motions of the whole set
+    of predictions are projected out first (closed chains)."""
+    all_names = model.parameter_names()
+    idx = [all_names.index(nm) for nm in names]
+    _, J = identification_jacobian(model, q)                   # (N, k, 3, P)
+    Jv = J[..., idx].reshape(-1, len(idx))                     # (N·k·3, p)
+    if rigid_free:
+        Q = rigid_motion_basis(tool_points(model, q).reshape(-1, 3))
+        Jv = Jv - Q @ (Q.T @ Jv)
+    M = Jv.shape[0] // 3
+    return float(np.sqrt(max(np.einsum("ip,pq,iq->", Jv, cov, Jv), 0.0) / M))
+
+
+def correction_rms(start: RobotModel, model: RobotModel, q: np.ndarray, rigid_free: bool = False) -> float:
+    """RMS over ``q`` (m) of the change of every predicted tool point from ``start`` to
+    ``model``; ``rigid_free``: after the best rigid alignment of the two prediction sets."""
+    a = tool_points(model, q).reshape(-1, 3)
+    b = tool_points(start, q).reshape(-1, 3)
+    if rigid_free:
+        T, _ = fit_rigid_transform(a, b)
+        a = transform_points(T, a)
+    return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
+
+
+def expected_improvement(sigma: float, correction: float) -> float:
+    """Expected ratio of the start model's error to the identified model's, both RMS over the
+    joint range: the observed correction is the true one plus the estimation error, so
+    ``E[correction²] = e_start² + σ²`` and ``e_start ≈ sqrt(correction² − σ²)``, while the
+    identified model's error is about σ. ≤ 1: no better than the start model; ``inf`` for σ = 0."""
+    if sigma <= 0:
+        return float("inf")
+    return float(np.sqrt(max(correction ** 2 - sigma ** 2, 0.0)) / sigma)
