@@ -29,6 +29,16 @@ def best_time(fn, repeat: int = 7, warmup: int = 1) -> float:
     return best
 
 
+def timed(fn, repeat: int = 3):
+    """``(best wall time of repeat calls, the last call's result)``."""
+    best, out = float("inf"), None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
 def print_table(rows: list[dict], columns: list[str]) -> None:
     widths = [max(len(c), *(len(str(r.get(c, ""))) for r in rows)) for c in columns]
     line = "  ".join(c.ljust(w) for c, w in zip(columns, widths))

@@ -14,10 +14,9 @@ Cases (full pose targets: position of the Franka Hand TCP and orientation of the
 - ``position_only``: the seeded targets without orientation (4-D self-motion).
 Target: every reachable target solved to ≤ 1e-6 m / 1e-5 rad, ≤ 2 s per case on one core.
 """
-from _common import ROOT, print_table, single_core, write_json
+from _common import ROOT, print_table, single_core, timed, write_json
 
 import sys
-import time
 
 import numpy as np
 
@@ -31,15 +30,6 @@ from cobot_calib.kinematics.ik import correct_program, pose_residuals, solve_ik,
 N = 10_000
 TOL_POS, TOL_ROT = 1e-6, 1e-5
 TARGET_S = 2.0
-
-
-def timed(fn, repeat=3):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def main():

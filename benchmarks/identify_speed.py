@@ -2,10 +2,9 @@
 10 000 noisy positions (mocap, Levenberg–Marquardt with the analytic Jacobian), and a Pall-like
 closed-chain dataset of 15 sphere sessions (3 sockets × 5 repetitions, 60 s at 1 kHz each)
 reduced by joint-space sample spreading."""
-from _common import ROOT, print_table, single_core, write_json
+from _common import ROOT, print_table, single_core, timed, write_json
 
 import sys
-import time
 
 import numpy as np
 
@@ -18,15 +17,6 @@ from cobot_calib.kinematics import tool_points  # noqa: E402
 from cobot_calib.io.models import load_model  # noqa: E402
 
 TARGETS = {"mocap_500": 0.1, "mocap_10000": 1.0, "pall_15_sessions": 10.0}
-
-
-def timed(fn, repeat=3):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def main():

@@ -1,7 +1,7 @@
 """AUBO-i5 planning (METHOD.md §8, issue 9) on one core: closed-form IK of 10 000 poses and
 the full `pipeline plan` run on the shipped plan (10 RRTConnect seeds), with the comparison
 metrics of both planners. JSON to reports/benchmarks/plan.json."""
-from _common import ROOT, best_time, print_table, single_core, write_json
+from _common import best_time, print_table, single_core, write_json
 
 import tempfile
 import time

@@ -8,7 +8,7 @@ with the pipeline's readers (Motive CSV, joint log) and synchronised by
 :func:`cobot_calib.stages.sync.estimate_clock` on the tool rigid body vs nominal FK of the
 session's tool point. ``--small`` uses the small preset, ``--raw DIR`` keeps the data.
 """
-from _common import ROOT, print_table, single_core, write_json
+from _common import print_table, single_core, write_json
 
 import argparse
 import tempfile

@@ -29,6 +29,8 @@ def read_yaml(path: str | Path) -> object:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputError("file not found", file=path) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read the file: {exc}", file=path) from None
     try:
         return yaml.load(text, Loader=_SAFE_LOADER)
     except yaml.YAMLError as exc:
@@ -87,8 +89,26 @@ def parse(model: type[M], data: object, path: str | Path) -> M:
         raise validation_error(path, exc, model) from None
 
 
-def load_yaml(model: type[M], path: str | Path) -> M:
-    return parse(model, read_yaml(path), path)
+def load_yaml(model: type[M], path: str | Path, expected: str | None = None) -> M:
+    """Read and validate a YAML file with a strict model; ``expected``: what the top level must
+    hold, said when it is not a mapping (the model's validation names every bad key)."""
+    data = read_yaml(path)
+    if expected is not None and not isinstance(data, dict):
+        raise InputError("the file must be a mapping of keys", file=path, expected=expected)
+    return parse(model, data, path)
+
+
+class Box(Strict):
+    """An axis-aligned box (m): ``min`` below ``max`` on every axis."""
+
+    min: tuple[float, float, float]
+    max: tuple[float, float, float]
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if any(lo >= hi for lo, hi in zip(self.min, self.max)):
+            raise ValueError(f"box min {list(self.min)} must be below max {list(self.max)} on every axis")
+        return self
 
 
 # --------------------------------------------------------------------------- robot / model

@@ -18,6 +18,23 @@ def perturbed(model, seed, length_sigma=5e-4, angle_sigma=np.radians(0.05), tool
     return model.with_parameter_vector(x)
 
 
+def dh_perturbed(model, seed, scale):
+    """A calibrated robot with known DH errors: every DH parameter moved by N(0, scale) (m or
+    rad alike), tool and base untouched."""
+    rng = np.random.default_rng(seed)
+    x = model.parameter_vector()
+    n = 4 * model.n_joints
+    x[:n] += rng.normal(0, scale, n)
+    return model.with_parameter_vector(x)
+
+
+def rotation_between(Ra, Rb):
+    """Angle (rad) of ``Ra Rbᵀ`` for stacks of rotations."""
+    from cobot_calib.geometry import rotation_angle
+
+    return rotation_angle(Ra @ np.swapaxes(Rb, -1, -2))
+
+
 def socket_configurations(model, centre, n, seed, iters=25):
     """``n`` configurations inside the limits with the tool point exactly at ``centre``
     (random starts projected onto the constraint by Gauss-Newton)."""

@@ -18,21 +18,15 @@ from cobot_calib.io.models import load_model, write_model_yaml
 from cobot_calib.io.parquet import read_parquet
 from cobot_calib.kinematics import fk, frame_jacobian, point_jacobian, tool_points
 from cobot_calib.kinematics.ik import tool_pose
+from synthetic import dh_perturbed, rotation_between
 from conftest import ROOT, assert_input_error
 
 JOINTS = [f"joint{i}" for i in range(1, 8)]
 
 
 def perturbed(model, seed, scale=5e-4):
-    rng = np.random.default_rng(seed)
-    x = model.parameter_vector()
-    n = 4 * model.n_joints
-    x[:n] += rng.normal(0, scale, n)
-    return model.with_parameter_vector(x)
+    return dh_perturbed(model, seed, scale)
 
-
-def rot_angle(Ra, Rb):
-    return np.linalg.norm(Rotation.from_matrix(Ra @ np.swapaxes(Rb, -1, -2)).as_rotvec(), axis=-1)
 
 
 def write_csv(path, columns, values):
@@ -77,7 +71,7 @@ def test_targets_in_base_frame_with_quaternions(tmp_path, calibrated, capsys):
     # independent check: the calibrated model (read back from the file) at the written joints
     world = tool_points(cal, q)[:, 0]
     assert np.abs(world - (p @ cal.T_world_base[:3, :3].T + cal.T_world_base[:3, 3])).max() < 1e-6
-    assert rot_angle(fk(cal, q)[:, :3, :3], cal.T_world_base[:3, :3] @ R).max() < 1e-5
+    assert rotation_between(fk(cal, q)[:, :3, :3], cal.T_world_base[:3, :3] @ R).max() < 1e-5
     assert cal.within_limits(q).all()
     pq, meta = read_parquet(tmp_path / "out" / "c.parquet")
     assert np.array_equal(pq[JOINTS].to_numpy(), q)
@@ -96,7 +90,7 @@ def test_world_frame_rpy_second_point_and_seeds(tmp_path, calibrated):
     assert s["solved"] == 30 and s["max_pos_residual_m"] < 1e-6
     q = pd.read_csv(tmp_path / "c.csv")[JOINTS].to_numpy()
     assert np.abs(tool_points(cal, q)[:, 1] - p).max() < 1e-6
-    assert rot_angle(fk(cal, q)[:, :3, :3], R).max() < 1e-5
+    assert rotation_between(fk(cal, q)[:, :3, :3], R).max() < 1e-5
     # redundant robot: no farther from the seeds than the configurations that made the targets
     assert (np.linalg.norm(q - seeds, axis=1) <= np.linalg.norm(q_true - seeds, axis=1) + 1e-6).mean() > 0.9
     # position-only rows: rot_residual is blank (NaN), still solved
@@ -131,7 +125,7 @@ def test_joint_program_correction_makes_the_true_robot_accurate(tmp_path):
     assert np.median(after) < 0.2 * np.median(before)  # the corrected program: 10 % of the error
     # the calibrated model itself reaches the intended poses exactly
     assert np.abs(tool_points(cal, q) - intended).max() < 1e-6
-    assert rot_angle(fk(cal, q)[:, :3, :3], R_int).max() < 1e-5
+    assert rotation_between(fk(cal, q)[:, :3, :3], R_int).max() < 1e-5
 
 
 def test_prismatic_urdf_robot(tmp_path):

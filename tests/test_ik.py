@@ -2,6 +2,8 @@
 forward kinematics of the solution, configurations known to reach the target, the first-order
 condition of the solution nearest to the seed, analytic planar arms at their limits."""
 import numpy as np
+
+from synthetic import dh_perturbed, rotation_between
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
@@ -18,17 +20,8 @@ TCP = [[0.0, 0.0, 0.1034]]
 
 
 def perturbed(model, seed, scale=1e-3):
-    """A calibrated robot with known DH errors (every DH parameter moved)."""
-    rng = np.random.default_rng(seed)
-    x = model.parameter_vector()
-    n = 4 * model.n_joints
-    x[:n] += rng.normal(0, scale, n)
-    return model.with_parameter_vector(x)
+    return dh_perturbed(model, seed, scale)
 
-
-def rot_angle(Ra, Rb):
-    c = (np.trace(Ra @ np.swapaxes(Rb, -1, -2), axis1=-2, axis2=-1) - 1) / 2
-    return np.arccos(np.clip(c, -1, 1))
 
 
 def pose_jacobian(model, q):
@@ -58,7 +51,7 @@ def test_panda_full_pose_targets_are_reached_and_seed_nearest(panda_pair):
     assert r.solved.all()
     # independent check: the calibrated FK of the answer is the target
     assert np.abs(tool_points(cal, r.q) - p).max() < 1e-6
-    assert rot_angle(fk(cal, r.q)[:, :3, :3], T[:, :3, :3]).max() < 1e-5
+    assert rotation_between(fk(cal, r.q)[:, :3, :3], T[:, :3, :3]).max() < 1e-5
     assert cal.within_limits(r.q).all()
     # 7 joints, 6-D task: away from singularities (where the nearest solution is ill-posed:
     # filtered) the answer is no farther from the seed than the truth, which reaches the
@@ -117,7 +110,7 @@ def test_fixture_chain_with_prismatic_and_continuous_joints():
     assert r.solved.mean() > 0.98                   # a few may sit at a singular pose
     ok = r.solved
     assert np.abs(tool_points(cal, r.q[ok]) - p[ok]).max() < 1e-6
-    assert rot_angle(fk(cal, r.q[ok])[:, :3, :3], T[ok, :3, :3]).max() < 1e-5
+    assert rotation_between(fk(cal, r.q[ok])[:, :3, :3], T[ok, :3, :3]).max() < 1e-5
     pe, re = pose_residuals(cal, r.q, p, T[:, :3, :3])
     assert np.allclose(pe, r.pos_residual, atol=1e-12) and np.allclose(re, r.rot_residual, atol=1e-9)
 
@@ -221,7 +214,7 @@ def test_aubo_calibrated_closed_form_seeds_the_refinement():
     r = solve_ik(cal, p, T[:, :3, :3], restarts=0)      # no seed: the 8 branches
     assert r.solved.all() and (r.start < 8).all()
     assert np.abs(tool_points(cal, r.q) - p).max() < 1e-6
-    assert rot_angle(fk(cal, r.q)[:, :3, :3], T[:, :3, :3]).max() < 1e-5
+    assert rotation_between(fk(cal, r.q)[:, :3, :3], T[:, :3, :3]).max() < 1e-5
     # with a seed near the truth, the branch of the truth is the one kept
     near = solve_ik(cal, p, T[:, :3, :3], q_true + 0.01, restarts=0)
     assert near.solved.all() and np.abs(near.q - q_true).max() < 1e-6
@@ -241,7 +234,7 @@ def test_joint_map_hook_compliance_like():
         r = solve_ik(m, p, T[:, :3, :3], q_true + 0.01, joint_map=jmap, joint_map_jacobian=jac)
         assert r.solved.all()
         assert np.abs(tool_points(m, jmap(r.q)) - p).max() < 1e-6
-        assert rot_angle(fk(m, jmap(r.q))[:, :3, :3], T[:, :3, :3]).max() < 1e-5
+        assert rotation_between(fk(m, jmap(r.q))[:, :3, :3], T[:, :3, :3]).max() < 1e-5
     # the rigid answer misses the targets once the map is applied: the hook matters
     rigid = solve_ik(m, p, T[:, :3, :3], q_true + 0.01)
     assert np.abs(tool_points(m, jmap(rigid.q)) - p).max() > 1e-4
@@ -255,7 +248,7 @@ def test_correct_program(panda_pair):
     p_nom, R_nom = tool_pose(nominal, q_prog)
     p_cal, R_cal = tool_pose(cal, r.q)
     assert np.abs(p_cal - p_nom).max() < 1e-6
-    assert rot_angle(R_cal, R_nom).max() < 1e-5
+    assert rotation_between(R_cal, R_nom).max() < 1e-5
     # a small correction, not another branch — away from singularities, where a millimetre
     # can take a large joint motion
     well = sigma_min(cal, q_prog) > 0.02

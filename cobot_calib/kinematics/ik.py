@@ -215,7 +215,6 @@ def refine(model: RobotModel, q0, position, rotation=None, q_ref=None, *, point:
     p_t = np.asarray(position, dtype=float).reshape(M, 3)
     R_t = None if rotation is None else np.asarray(rotation, dtype=float).reshape(M, 3, 3)
     has_rot = R_t is not None
-    m = 6 if has_rot else 3
     # the null-space pull runs whenever there is a reference (its projector is ~0 for a
     # full-rank non-redundant task, but planar chains, singular poses and short chains have a
     # null space with fewer than m joints too); without one, any solution will do

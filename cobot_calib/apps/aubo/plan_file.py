@@ -10,24 +10,15 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 from scipy.spatial.transform import Rotation
 
-from cobot_calib.config import Strict
+from cobot_calib.config import Box, Strict
 from cobot_calib.geometry import make_transform
 from cobot_calib.kinematics.model import RobotModel
 
 Vec3 = tuple[float, float, float]
 
 
-class BoxSpec(Strict):
+class BoxSpec(Box):
     """Axis-aligned box in the robot base frame (m)."""
-
-    min: Vec3
-    max: Vec3
-
-    @model_validator(mode="after")
-    def _ordered(self):
-        if any(lo >= hi for lo, hi in zip(self.min, self.max)):
-            raise ValueError(f"box min {list(self.min)} must be below max {list(self.max)} on every axis")
-        return self
 
 
 class SceneSpec(Strict):

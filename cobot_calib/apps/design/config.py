@@ -7,23 +7,13 @@ from pathlib import Path
 
 from pydantic import Field, model_validator
 
-from cobot_calib.config import Strict, parse, read_yaml
-from cobot_calib.errors import InputError
+from cobot_calib.config import Box, Strict, load_yaml
 
 Vec3 = tuple[float, float, float]
 
 
-class Volume(Strict):
+class Volume(Box):
     """The camera volume: an axis-aligned box in the robot's base frame (m)."""
-
-    min: Vec3
-    max: Vec3
-
-    @model_validator(mode="after")
-    def _ordered(self):
-        if any(a >= b for a, b in zip(self.min, self.max)):
-            raise ValueError("every min must be below its max")
-        return self
 
 
 class Coverage(Strict):
@@ -69,13 +59,5 @@ class DesignConfig(Strict):
 
 
 def load_config(path: str | Path) -> DesignConfig:
-    """Read and validate ``design.yaml`` (yaml.safe_load, strict pydantic models)."""
-    path = Path(path)
-    try:
-        data = read_yaml(path)
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the config: {exc}", file=path) from None
-    if not isinstance(data, dict):
-        raise InputError("the config must be a mapping of keys", file=path,
-                         expected="keys robot, kind, n (and socket or camera_volume)")
-    return parse(DesignConfig, data, path)
+    """Read and validate ``design.yaml`` (strict pydantic models)."""
+    return load_yaml(DesignConfig, path, expected="keys robot, kind, n (and socket or camera_volume)")

@@ -13,8 +13,7 @@ from pydantic import Field, field_validator, model_validator
 
 from cobot_calib.apps.dualbase.calibration import ALL
 from cobot_calib.apps.dualbase.multilateration import MM, FitSettings
-from cobot_calib.config import Strict, parse, read_yaml
-from cobot_calib.errors import InputError
+from cobot_calib.config import Strict, load_yaml
 
 
 class RobotConfig(Strict):
@@ -98,14 +97,5 @@ class DualbaseConfig(Strict):
 
 
 def load_config(path: str | Path) -> DualbaseConfig:
-    """Read and validate ``dualbase.yaml`` (:func:`cobot_calib.config.read_yaml`, i.e.
-    yaml.safe_load, and strict pydantic models)."""
-    path = Path(path)
-    try:
-        data = read_yaml(path)
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the config: {exc}", file=path) from None
-    if not isinstance(data, dict):
-        raise InputError("the config must be a mapping of keys", file=path,
-                         expected="keys robots, geometry (and optionally table, groups, fit)")
-    return parse(DualbaseConfig, data, path)
+    """Read and validate ``dualbase.yaml`` (strict pydantic models)."""
+    return load_yaml(DualbaseConfig, path, expected="keys robots, geometry (and optionally table, groups, fit)")
