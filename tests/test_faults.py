@@ -167,7 +167,8 @@ def test_a_broken_validation_session_drops_only_its_column(project):
         summary = (root / "reports/summary.md").read_text()
         assert "Unavailable validation sets" in summary and "| grid |" in summary
         stats = __import__("pandas").read_parquet(root / "processed/results/P1_validation.parquet")
-        assert set(stats.validation) == {"RSA"}
+        validation = yaml.safe_load((root / "pipeline.yaml").read_text())["validation"]
+        assert "grid" in validation and set(stats.validation) == set(validation) - {"grid"}
     finally:
         mocap.write_bytes(data)
     assert_restored(root, reference)

@@ -152,7 +152,8 @@ def test_broken_session_fails_its_datasets_only(project, tmp_path, capsys):
     assert (root / "reports/P1/model.yaml").exists()          # the other dataset completed
     assert not (root / "reports/Pall/model.yaml").exists()
     summary = (root / "reports/summary.md").read_text()
-    assert "dataset/Pall/identify" in summary and "skipped" in summary
+    # the skipped validation names the root cause, not the chain of skips in between
+    assert "dataset/Pall/validate" in summary and "skipped" in summary and "session/sph_P2_r1/ingest" in summary
 
 
 def test_cli_run_exit_codes(project, tmp_path):

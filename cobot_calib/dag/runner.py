@@ -172,15 +172,17 @@ def execute(ctx: Context, task: Task, *upstream: dict) -> dict:
     needed = task.deps if task.needs is None else task.needs
     bad = [u["key"] for u in upstream if u["key"] in needed and u["status"] in ("failed", "skipped")]
     if bad:
-        why = "; ".join(f"{u['key']}: {u.get('error', '')}" for u in upstream
-                        if u["key"] in bad and u["status"] == "failed")
-        if not why:     # skipped because of a failure further up: carry that error
-            why = "; ".join(str(u.get("error", "")) for u in upstream if u["key"] in bad)
+        # the root causes: the failed tasks themselves, not the chain of skips below them
+        roots = {}
+        for u in upstream:
+            if u["key"] in bad:
+                roots.update(u.get("roots") or {u["key"]: u.get("error", "")})
         mpath = _manifest_path(ctx, task.key)
         remove_outputs(task, _read_record(mpath).get("outputs") or [])
         mpath.unlink(missing_ok=True)
-        return _report(ctx, {"key": task.key, "kind": task.kind, "status": "skipped",
-                             "error": f"upstream failed: {', '.join(bad)}" + (f" ({why})" if why else ""),
+        why = "; ".join(f"{k}: {v}" for k, v in roots.items())
+        return _report(ctx, {"key": task.key, "kind": task.kind, "status": "skipped", "roots": roots,
+                             "error": f"upstream failed: {', '.join(roots)}" + (f" ({why})" if why else ""),
                              "seconds": 0.0})
     parts = fingerprint_parts(task, list(upstream))
     fp = fingerprint_of(task, parts)
