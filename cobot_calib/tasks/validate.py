@@ -52,13 +52,25 @@ def _align(mode: str, auto: bool) -> bool:
     return {"never": False, "always": True}.get(mode, auto)
 
 
+# A sphere session is a 1 kHz joint log of a slow self-motion: consecutive samples are nearly
+# the same configuration. Validation scores at most this many per session, evenly spaced in time
+# (the same samples for every model). On the default recordings (60 s sessions, 60 000 samples)
+# the mean / std / rms of every model on Pall change by less than 0.2 µm against all samples and
+# the max by up to 0.07 mm (the largest of a subsample), while the per-sample outputs shrink
+# twelvefold: the default run's peak memory goes from 2.5 GiB to 0.9 GiB.
+MAX_SPHERE_VALIDATION_SAMPLES = 5000
+
+
 def validation_samples(catalog, session: str) -> np.ndarray:
     """The joint configurations a validation scores on one session, in the order of the
-    validation errors: a sphere session's joint log, a static table's rows, or the averaged
-    static windows of a mocap session."""
+    validation errors: a sphere session's joint log (at most
+    :data:`MAX_SPHERE_VALIDATION_SAMPLES`, evenly spaced), a static table's rows, or the
+    averaged static windows of a mocap session."""
     kind = load_session(catalog, session).kind
     if kind == "sphere":
-        return read_joints_table(catalog, session)[1]
+        q = read_joints_table(catalog, session)[1]
+        step = -(-len(q) // MAX_SPHERE_VALIDATION_SAMPLES)         # ceil
+        return q[::step]
     if kind == "static":
         return read_static_table(catalog, session)[0]
     return D.mocap_static_windows(catalog, [session])[0]
