@@ -32,8 +32,9 @@ target, ``e = (p* − p(q), log(R* R(q)ᵀ))``, and the step solves the linearis
   closed-form branches [1.10–1.11] of the chain projected onto the nominal AUBO structure
   (so a calibrated model is never refused; a target just outside the projected structure's
   reach is nudged onto it for the seeds only); otherwise the middle of the joint ranges.
-  Targets still unsolved get ``restarts`` random starts each, all in one batch
-  (deterministic); the kept solution is the acceptable one nearest to the seed.
+  Targets still unsolved get ``restarts`` random starts each, all in one batch, for up to
+  :data:`RESTART_ROUNDS` rounds (deterministic); the kept solution is the acceptable one nearest
+  to the seed.
 - **Joint map** (e.g. compliance ``q_eff = q + c·τ(q)``): FK and Jacobian are evaluated at
   ``joint_map(q)``, limits apply to the commanded ``q``; the step uses ``J(q_eff) ·
   ∂q_eff/∂q`` when ``joint_map_jacobian`` is given, else ``J(q_eff)`` (a contraction for a
@@ -366,6 +367,9 @@ def _nearest(cands: np.ndarray, ok: np.ndarray, ref: np.ndarray, err: np.ndarray
     return np.where(ok.any(axis=1), best_ok, best_err)
 
 
+RESTART_ROUNDS = 8          # rounds of ``restarts`` random starts for the targets still unsolved
+
+
 def solve_ik(model: RobotModel, position, rotation=None, seed=None, *, point: int = 0,
              frame: str = "world", tol_pos: float = 1e-6, tol_rot: float = 1e-5,
              max_iter: int = 100, restarts: int = 8, rng: int | np.random.Generator | None = 0,
@@ -416,10 +420,15 @@ def solve_ik(model: RobotModel, position, rotation=None, seed=None, *, point: in
     take = lambda a: a[np.arange(N), k]
     q_best, pe_best, re_best, it_best = take(q), take(pe), take(re), take(it)
     solved, start = take(ok), k.copy()
-    todo = np.flatnonzero(~solved)
-    if restarts > 0 and todo.size:
-        # all restarts of all unsolved targets in one batch (R random starts each)
-        gen = np.random.default_rng(rng)
+    gen = np.random.default_rng(rng)
+    progress = True
+    for _ in range(RESTART_ROUNDS if restarts > 0 else 0):
+        # all restarts of the still unsolved targets in one batch (R random starts each); a
+        # target that none of them solves gets R new ones in the next round, as long as the
+        # rounds still solve something (unreachable targets do not take every round)
+        todo = np.flatnonzero(~solved)
+        if not todo.size or not progress:
+            break
         T_ = todo.size
         q0 = model.random_configurations(restarts * T_, gen)           # restart r of target j: row r*T_ + j
         rep = lambda a: None if a is None else np.concatenate([a[todo]] * restarts)
@@ -435,6 +444,7 @@ def solve_ik(model: RobotModel, position, rotation=None, seed=None, *, point: in
         idx = todo[better]
         q_best[idx], pe_best[idx], re_best[idx], it_best[idx] = q1[better], p1[better], r1[better], i1[better]
         solved[idx], start[idx] = ok1[better], S + kr[better]
+        progress = bool(ok1.any())
     return IKResult(q_best, pe_best, re_best, solved, it_best, start)
 
 
