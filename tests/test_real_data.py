@@ -23,6 +23,11 @@ def load_script():
     return mod
 
 
+# the real recordings take ~50 s end to end (MUKCa units with compliance, TIAGo with CV): they
+# run in CI and with RUN_SLOW=1 (`make test-all`), not in a local `make test`
+pytestmark = pytest.mark.slow
+
+
 @pytest.fixture(scope="module")
 def real(tmp_path_factory):
     if not (EXTERNAL / "mukca_sockets").is_dir() or not (EXTERNAL / "figaroh_tiago_mocap").is_dir():
