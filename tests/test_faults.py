@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+import pandas as pd
 import pytest
 import yaml
 
@@ -80,7 +81,7 @@ def test_robot_config_is_an_input(project, capsys):
     ran = ran_tasks(capsys.readouterr().out)
     assert {"session/rsa/ingest", "dataset/RSA/identify", "dataset/P1/identify"} <= ran
     model = yaml.safe_load((root / "reports/RSA/model.yaml").read_text())
-    params = __import__("pandas").read_parquet(root / "processed/results/RSA_parameters.parquet")
+    params = pd.read_parquet(root / "processed/results/RSA_parameters.parquet")
     assert params.set_index("parameter").loc["d1", "nominal"] == pytest.approx(0.343)
     assert model["robot"] == "panda"
     robot.write_text(text)
@@ -166,7 +167,7 @@ def test_a_broken_validation_session_drops_only_its_column(project):
             assert (root / f"reports/{ds}/model.yaml").exists()
         summary = (root / "reports/summary.md").read_text()
         assert "Unavailable validation sets" in summary and "| grid |" in summary
-        stats = __import__("pandas").read_parquet(root / "processed/results/P1_validation.parquet")
+        stats = pd.read_parquet(root / "processed/results/P1_validation.parquet")
         validation = yaml.safe_load((root / "pipeline.yaml").read_text())["validation"]
         assert "grid" in validation and set(stats.validation) == set(validation) - {"grid"}
     finally:

@@ -65,7 +65,7 @@ def _dataset_tasks(ctx: Context, name: str, spec, last: dict[str, str], scope: S
     if method.validated:
         vk = f"dataset/{name}/validate"
         tasks[vk] = Task(vk, V.validate, [ik] + val_deps, [],
-                         {"dataset": name, **scope.entry(name).to_params()},
+                         {"dataset": name, **scope.validation_scope().to_params()},
                          V.outputs(cat, name), "validation", needs=[ik])
     return tasks
 
@@ -103,7 +103,7 @@ def build(ctx: Context, cfg, only: str | None = None) -> dict[str, Task]:
         validations += [k for k, v in t.items() if v.kind == "validation"]
     if wanted and scope.validation:
         vk = "dataset/nominal/validate"
-        tasks[vk] = Task(vk, V.validate, val_deps, [], {"dataset": "nominal", **scope.entry("nominal").to_params()},
+        tasks[vk] = Task(vk, V.validate, val_deps, [], {"dataset": "nominal", **scope.validation_scope().to_params()},
                          V.outputs(cat, "nominal"), "validation", needs=[])
         validations.append(vk)
     if wanted:

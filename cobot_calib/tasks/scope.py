@@ -43,8 +43,9 @@ class Scope:
         """The sessions of a validation entry: a dataset's sessions, or the session itself."""
         return list(self.datasets[entry].sessions) if entry in self.datasets else [entry]
 
-    def entry(self, name: str) -> "Scope":
-        """Only what the validation of one dataset needs (its own entry is not part of it)."""
+    def validation_scope(self) -> "Scope":
+        """Only what a validate task needs: the validation sets (the entries that are datasets,
+        with their sessions and known distances); the same for every dataset's validation."""
         keep = {e: self.datasets[e] for e in self.validation if e in self.datasets}
         return Scope(keep, self.validation)
 
