@@ -504,3 +504,23 @@ def test_cross_validation_picks_the_model_the_truth_needs():
     truth = tool_points(true, deflected(held, c, gravity_torques(true, held, inert)))
     pred = tool_points(sel.model.model, deflected(held, sel.model.compliance, gravity_torques(sel.model.model, held, inert)))
     assert np.linalg.norm(pred - truth, axis=1).mean() < 0.3e-3
+
+
+def test_a_large_well_determined_joint_offset_is_an_encoder_zero_not_a_slide():
+    """A joint zero off by 5° (beyond the 3° step limit) that the data pin down to a small
+    fraction of it keeps the model trusted, with a note; the same step poorly determined
+    (weak data, its 1σ above a fifth of it) is untrusted."""
+    names = NOMINAL.parameter_names()
+    x = NOMINAL.parameter_vector().copy()
+    x[names.index("theta3")] += np.radians(5.0)
+    truth = NOMINAL.with_parameter_vector(x)
+    q = NOMINAL.random_configurations(300, rng=12)
+    rng = np.random.default_rng(12)
+    res = identify(NOMINAL, Measurements(q, points=tool_points(truth, q)[:, None] + rng.normal(0, 1e-4, (300, 1, 3))))
+    assert res.trusted, res.warnings
+    assert any(w.startswith("large joint offsets, well determined (theta3 +5.00°") for w in res.warnings), res.warnings
+    from cobot_calib.identify.least_squares import OFFSET_SIGNIFICANCE, check_plausible
+    weak = dict(res.std, theta3=np.radians(5.0) / OFFSET_SIGNIFICANCE * 1.5)
+    from dataclasses import replace
+    msgs = check_plausible(NOMINAL, res.model, res.identifiability, replace(res, std=weak))
+    assert any(m.startswith("untrusted: implausible DH parameter steps") and "theta3" in m for m in msgs), msgs

@@ -33,6 +33,10 @@ LENGTH_PARAMS = ("a", "d")
 MAX_LENGTH_STEP = 0.01       # m, DH lengths
 MAX_ANGLE_STEP = np.radians(3.0)   # DH angles
 MAX_TOOL_STEP = 0.05         # m: a tool point moving further means the tool definition is wrong
+# a joint offset θ_i beyond MAX_ANGLE_STEP that the data determine to within 1/OFFSET_SIGNIFICANCE
+# of its size is an encoder zero, not a slide: real robots are re-mastered by several degrees
+# (FIGAROH documents a ~90 mrad shift of TIAGo's arm_5 zero between 2021 and 2023)
+OFFSET_SIGNIFICANCE = 5.0
 REFINE_LENGTH_STD = 5e-4    # m: a parameter added by the second pass must be this well determined …
 REFINE_ANGLE_STD = np.radians(0.05)   # … rad
 MIN_IMPROVEMENT = 2.0        # expected start-model / identified error ratio below which a fit is doubtful
@@ -87,6 +91,7 @@ class Identification:
     warnings: list[str] = field(default_factory=list)
     std_inflation: float = 1.0            # variance factor for correlated residuals
     prior: dict[str, float] = field(default_factory=dict)   # prior 1σ around the start (MAP), m | rad
+    prior_groups: dict[str, float] = field(default_factory=dict)  # prior="evidence": 1σ per group, m | rad
     workspace_sigma: float = float("nan")       # RMS 1σ of the predicted tool points over the joint range, m
     workspace_correction: float = float("nan")  # RMS change of those predictions from the start model, m
     start_from: str = "given"             # where ``start`` came from: "given", or the data (registration)
@@ -140,6 +145,7 @@ class _Problem:
         self.P = len(self.names)
         self.x_model0 = np.concatenate([start.parameter_vector(), np.zeros(len(self.cj))])
         self.ws, self.wd = 1.0 / point_sigma, 1.0 / distance_sigma
+        self.distance_sigma = distance_sigma
         # orientation rows e_R/σ_R [4.4] (cobot_calib.identify.orientation), mocap data only
         self.rotation_sigma = rotation_sigma if meas.rotations is not None else None
         if self.rotation_sigma is not None and (meas.kind != "mocap" or len(self.cj)):
@@ -158,11 +164,15 @@ class _Problem:
 
     def set_prior(self, sigma: np.ndarray, s: float) -> None:
         """Gaussian prior rows ``(x − x_start) · s/σ_prior`` for every parameter with a finite
-        ``sigma`` (MAP, METHOD.md §5 "a prior"); ``s``: the data rows' standard deviation (they
-        are ``r/point_sigma``), so that data and prior are weighed by their own variances."""
+        ``sigma`` (MAP, METHOD.md §5 "a prior"); ``s``: the point rows' standard deviation (they
+        are ``r/point_sigma``), so that data and prior are weighed by their own variances; the
+        known-distance rows become ``(L − D) · s/distance_sigma`` for the same reason."""
         sigma = np.asarray(sigma, float)
         self.prior_idx = np.flatnonzero(np.isfinite(sigma))
         self.prior_w = s / sigma[self.prior_idx]
+        # a known distance keeps its own stated 1σ: its rows are scaled like the prior's, so
+        # that the point noise s estimated from the data does not loosen it
+        self.wd = s / self.distance_sigma
         self._cache = (None, None, None)
 
     @property
@@ -308,7 +318,7 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
              loss: str = "linear", f_scale: float | None = None, point_sigma: float = 1e-4,
              distance_sigma: float = 1e-5, max_nfev: int = 200, method: str | None = None,
              rtol: float = RTOL, socket_init: np.ndarray | None = None,
-             refine: bool = True, prior: dict[str, float] | None = None,
+             refine: bool = True, prior: dict[str, float] | str | None = None,
              register: str = "auto", compliance=None, compliance_joints=None,
              rotation_sigma: float = np.radians(0.05)) -> Identification:
     """Least-squares identification of the identifiable parameters [4.5].
@@ -324,6 +334,9 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     manufacturing tolerance; :func:`prior_sigmas`); the fit is then the maximum a posteriori
     estimate, the data weighed by the residual variance of the unregularised fit (correlation-inflated), and the
     reported σ are the posterior ones. The identifiability (what is fixed) is still the data's.
+    ``prior="evidence"``: the prior 1σ of the DH lengths, twists and joint offsets (one each) are
+    those that maximise the evidence of the training data (:mod:`cobot_calib.identify.evidence`);
+    ``res.prior`` holds the per-parameter 1σ found, ``res.prior_groups`` the three values.
 
     ``register`` (mocap with ``identify_base``, no base or tool parameter fixed): the start's
     world→base transform and tool points are found from the data first
@@ -352,7 +365,9 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     """
     t0 = time.perf_counter()
     names = start.parameter_names()
-    if prior:
+    if isinstance(prior, str) and prior != "evidence":
+        raise ValueError(f"prior: a dict of 1σ per parameter or 'evidence', got {prior!r}")
+    if prior and not isinstance(prior, str):
         unknown = sorted(set(prior) - set(names))
         bad = {nm: v for nm, v in prior.items() if not (np.isfinite(v) and v > 0)}
         if unknown or bad:
@@ -428,7 +443,12 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     r, _ = prob.evaluate(full)
     s2 = float(r @ r) / dof
     inflation = _correlation_inflation(prob.point_residual_vectors(full))
-    if prior:
+    prior_groups: dict[str, float] = {}
+    if prior == "evidence":
+        prior, prior_groups, sol, full, free_idx, n = _evidence_map(prob, solve, ident.kept, full,
+                                                                     max(np.sqrt(s2 * inflation), 1e-12))
+        nfev += n
+    elif prior:
         # MAP from that solution, the data weighed by the noise above against the prior
         sigma = np.full(prob.P, np.inf)
         sigma[[names.index(nm) for nm in prior]] = list(prior.values())
@@ -471,7 +491,7 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
         rms_start=float(np.sqrt(np.nanmean(res0 ** 2))), rms=float(np.sqrt(np.nanmean(res ** 2))),
         n_samples=len(meas.q), nfev=nfev, seconds=time.perf_counter() - t0,
         success=bool(sol.status > 0), message=str(sol.message), std_inflation=inflation,
-        prior=dict(prior or {}), start_from=start_from,
+        prior=dict(prior or {}), prior_groups=prior_groups, start_from=start_from,
         compliance=comp_value if compliance is not None else None,
         compliance_std=comp_std if compliance is not None else None, inertials=compliance)
     # rigid motions aside whenever the base is not given (closed chain, or identified with the
@@ -482,6 +502,53 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
         out.warnings.append(f"untrusted: too few measurements ({n_rows} residuals for {len(free_idx)} unknowns, "
                             f"fewer than {MIN_REDUNDANCY}× redundancy): the fit can match them without being right")
     return out
+
+
+EVIDENCE_ITERATIONS = 60      # evidence updates at most (they converge in 5–30 on real and simulated data)
+EVIDENCE_RTOL = 1e-3          # stop when no group's 1σ changes by more than this fraction
+
+
+def _evidence_map(prob: "_Problem", solve, kept: list[str], full: np.ndarray, s: float):
+    """MAP identification with the prior 1σ per group that maximise the evidence
+    (:mod:`cobot_calib.identify.evidence`): alternate MAP solves and evidence updates from 1 mm /
+    1 mrad. ``s``: the data rows' 1σ (as :meth:`_Problem.set_prior`). Returns (prior per
+    parameter, 1σ per group, last solution, full vector, free indices, function evaluations)."""
+    from cobot_calib.identify import evidence as E
+
+    names = prob.names
+    with_prior = [nm for nm in kept if E.prior_group(nm)]
+    if not with_prior:
+        sol, full, free_idx = solve(kept, full)
+        return {}, {}, sol, full, free_idx, int(sol.nfev)
+    groups = np.array([E.prior_group(nm) for nm in with_prior])
+    idx = np.array([names.index(nm) for nm in with_prior])
+    cols = np.array([kept.index(nm) for nm in with_prior])
+    sig = {g: E.SIGMA_START for g in dict.fromkeys(groups.tolist())}
+    nfev = 0
+    for _ in range(EVIDENCE_ITERATIONS):
+        sigma = np.full(prob.P, np.inf)
+        per = np.array([sig[g] for g in groups])
+        sigma[idx] = per
+        prob.set_prior(sigma, s)
+        sol, full, free_idx = solve(kept, full)
+        nfev += int(sol.nfev)
+        _, J = prob.evaluate(full)
+        Jf = J[:, free_idx]
+        try:
+            post_var = s ** 2 * np.diag(np.linalg.inv(Jf.T @ Jf))[cols]
+        except np.linalg.LinAlgError:
+            break
+        new = E.update_sigmas(full[idx] - prob.x_model0[idx], post_var, per, groups)
+        done = all(abs(np.log(new[g] / sig[g])) < EVIDENCE_RTOL for g in sig)
+        sig = new
+        if done:
+            break
+    sigma = np.full(prob.P, np.inf)
+    sigma[idx] = [sig[g] for g in groups]
+    prob.set_prior(sigma, s)
+    sol, full, free_idx = solve(kept, full)
+    nfev += int(sol.nfev)
+    return ({nm: float(sig[g]) for nm, g in zip(with_prior, groups)}, dict(sig), sol, full, free_idx, nfev)
 
 
 def _registered_start(start: RobotModel, meas: Measurements, fix, identify_base: bool,
@@ -582,8 +649,16 @@ def check_plausible(start: RobotModel, model: RobotModel, ident: Identifiability
     dh = lambda nm: nm.rstrip("0123456789") in ("a", "d", "alpha", "theta")
     big = [f"{nm} moved {v * 1e3:+.1f} mm" for nm, v in d.items()
            if dh(nm) and nm.startswith(("a", "d")) and not nm.startswith("alpha") and abs(v) > MAX_LENGTH_STEP]
-    big += [f"{nm} moved {np.degrees(v):+.2f}°" for nm, v in d.items()
-            if nm.startswith(("alpha", "theta")) and abs(v) > MAX_ANGLE_STEP]
+    def determined(nm, v):          # a joint offset the data pin down (module constants)
+        sd = res.std.get(nm)
+        return nm.startswith("theta") and sd is not None and np.isfinite(sd) and abs(v) >= OFFSET_SIGNIFICANCE * sd
+    steps = {nm: v for nm, v in d.items() if nm.startswith(("alpha", "theta")) and abs(v) > MAX_ANGLE_STEP}
+    big += [f"{nm} moved {np.degrees(v):+.2f}°" for nm, v in steps.items() if not determined(nm, v)]
+    zeros = [f"{nm} {np.degrees(v):+.2f}° ± {np.degrees(res.std[nm]):.2f}°" for nm, v in steps.items() if determined(nm, v)]
+    if zeros:
+        msgs.append("large joint offsets, well determined (" + ", ".join(zeros[:4]) + f"; beyond "
+                    f"{np.degrees(MAX_ANGLE_STEP):.0f}° but ≥ {OFFSET_SIGNIFICANCE:g}σ): an encoder zero off by "
+                    "that much — check the robot's mastering")
     if big:
         msgs.append("untrusted: implausible DH parameter steps from nominal (" + ", ".join(big[:4])
                     + f"; limits {MAX_LENGTH_STEP * 1e3:.0f} mm, {np.degrees(MAX_ANGLE_STEP):.0f}°)")
