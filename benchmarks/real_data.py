@@ -155,16 +155,33 @@ def main(argv=None) -> int:
             c = ms.mukca_compliance(ext, configs, unit)
             comp_mukca[unit] = c
             ts, td = MUKCA_TARGETS.get(unit, (float("nan"), float("nan")))
-            r, k = c["rigid"], c["compliance"]
+            r, k, e = c["rigid"], c["compliance"], c["compliance + evidence"]
             comp_rows.append({"unit": unit, "rigid spread / |Δd|": f"{r['typical_spread_rms_mm']:.3f} / {r['typical_dd_mm']:.3f}",
                               "+ compliance": f"{k['typical_spread_rms_mm']:.3f} / {k['typical_dd_mm']:.3f}",
+                              "+ compliance + evidence prior": f"{e['typical_spread_rms_mm']:.3f} / {e['typical_dd_mm']:.3f}",
                               "target": f"{ts:.2f} / {td:.2f}",
-                              "worst (+ compliance)": f"{k['worst_spread_rms_mm']:.3f} / {k['worst_dd_mm']:.3f}",
-                              "met": "yes" if k["typical_spread_rms_mm"] <= ts and k["typical_dd_mm"] <= td else "NO"})
+                              "worst (+ compliance + evidence)": f"{e['worst_spread_rms_mm']:.3f} / {e['worst_dd_mm']:.3f}",
+                              "met": "yes" if e["typical_spread_rms_mm"] <= ts and e["typical_dd_mm"] <= td else "NO"})
         if comp_rows:
-            print("\nMUKCa with joint compliance under gravity (core API; Panda inertials of example-robot-data), "
-                  "typical model, mm")
+            print("\nMUKCa with joint compliance under gravity (core API; Panda inertials of example-robot-data) "
+                  "and the evidence prior (the configs' choice), typical model, mm")
             print_table(comp_rows, list(comp_rows[0]))
+    # what this model class reaches with nothing held out (one model on all of a unit's
+    # placements, scored in-sample): a held-out target below it is out of reach of the class
+    floor, floor_rows = {}, []
+    if not args.no_compliance:
+        for unit in units:
+            f = floor[unit] = ms.mukca_floor(ext, configs, unit)
+            ts, td = MUKCA_TARGETS.get(unit, (float("nan"), float("nan")))
+            floor_rows.append({"unit": unit, "placements": f["placements"],
+                               "in-sample spread / |Δd| (median)": f"{f['spread_rms_mm']:.3f} / {f['dd_mm']:.3f}",
+                               "held-out target": f"{ts:.2f} / {td:.2f}",
+                               "target below the floor": ", ".join(k for k, a, b in (("spread", ts, f["spread_rms_mm"]),
+                                                                                    ("|Δd|", td, f["dd_mm"])) if a < b) or "—"})
+        if floor_rows:
+            print("\nMUKCa floor: one model (compliance + evidence prior) fitted on all of the unit's placements, "
+                  "scored in-sample, mm")
+            print_table(floor_rows, list(floor_rows[0]))
     comp_tiago = []
     if not args.no_tiago and not args.no_compliance:
         comp_tiago = ms.tiago_compliance(ext)
@@ -184,7 +201,8 @@ def main(argv=None) -> int:
         cv["met"] = all(sc[s] < FIGAROH_FULL[k] for k, s in TIAGO_HELD_OUT.items())
         print(f"  target below FIGAROH full_params on all three: {'met' if cv['met'] else 'NOT met'} ("
               + ", ".join(f"{sc[s] - FIGAROH_FULL[k]:+.2f}" for k, s in TIAGO_HELD_OUT.items()) + " mm)")
-    payload = {"external": str(ext), "tiago_cv_api": cv, "compliance_api": {"mukca": comp_mukca, "tiago": comp_tiago}, "seconds": seconds, "exit_codes": out["exit_codes"],
+    payload = {"external": str(ext), "tiago_cv_api": cv, "compliance_api": {"mukca": comp_mukca, "tiago": comp_tiago},
+               "mukca_floor": floor, "seconds": seconds, "exit_codes": out["exit_codes"],
                              "plain_configs": plain, "mukca_targets_mm": MUKCA_TARGETS, "mukca": mukca,
                              "mukca_met": met, "tiago": tiago, "models": trusted,
                              "met": bool(met) and all(met.values()) and bool(tiago.get("met", args.no_tiago))}

@@ -332,7 +332,9 @@ class DatasetSpec(Strict):
     validation_align: Literal["auto", "never", "always"] = "auto"  # re-register validation data (6 dof)?
     loss: Literal["linear", "soft_l1", "huber", "cauchy"] = "linear"
     max_samples: int | None = Field(default=None, gt=0)
-    prior: Prior | None = None            # closed_chain / mocap: MAP with this prior around nominal
+    # closed_chain / mocap: MAP with this prior around nominal, or "evidence": its 1σ (DH lengths,
+    # twists, joint offsets) chosen by the training data's evidence (identify/evidence.py)
+    prior: Prior | Literal["evidence"] | None = None
     # closed_chain / mocap: joint compliance under gravity (true: every joint; or joint names)
     compliance: bool | list[str] = False
     # closed_chain / mocap: choose the model by grouped K-fold cross-validation on the training data

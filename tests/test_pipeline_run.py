@@ -41,7 +41,8 @@ def project(tmp_path_factory):
            "datasets": {"P1": {"method": "closed_chain", "sessions": ["sph_P1_r1", "sph_P1_r2"], "repeat_by": "repetition"},
                         "Pall": {"method": "closed_chain", "sessions": sorted(x.name for x in raw.iterdir()),
                                  "distances": [{"points": ["P1", "P2"], "value": D}],
-                                 "prior": {"length": 5e-4, "angle": 8.7e-4}}},
+                                 "prior": {"length": 5e-4, "angle": 8.7e-4}},
+                        "P2ev": {"method": "closed_chain", "sessions": ["sph_P2_r1"], "prior": "evidence"}},
            "validation": ["P1", "sph_P2_r2", "Pall"]}
     (root / "pipeline.yaml").write_text(yaml.safe_dump(cfg))
     return root
@@ -219,3 +220,18 @@ def test_check_dataset_with_poor_coverage_suggests_a_prior(tmp_path):
         assert "poor joint coverage" in out.stdout
         outs[ds] = out.stdout
     assert "give the dataset a prior" in outs["bare"] and "give the dataset a prior" not in outs["with_prior"]
+
+
+def test_evidence_prior_is_used_and_reported(project):
+    """``prior: evidence``: the model records the 1σ per group the evidence chose, the report
+    states them, and the data (simulated, well spread) are hardly shrunk: the fit is as good
+    as without a prior (the evidence's 1σ lies far above the posterior ones)."""
+    assert run(project, scheduler="sync") == 0
+    meta = yaml.safe_load((project / "reports/P2ev/model.yaml").read_text())
+    prior = meta["source"]["prior"]
+    assert prior["from"] == "evidence" and set(prior) == {"from", "length", "twist", "offset"}
+    assert all(1e-7 <= prior[g] <= 1.0 for g in ("length", "twist", "offset"))
+    report = (project / "reports/P2ev/report.md").read_text().split("## Identifiability")[0]
+    assert "1σ chosen by the evidence of the training data" in report
+    assert f"{prior['length'] * 1e3:.3g} mm on the DH lengths" in report
+    assert meta["source"]["trusted"] and meta["source"]["rms_mm"] < 1e-3       # noise-free data stay exact

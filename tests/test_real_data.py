@@ -121,7 +121,9 @@ def test_mukca_hole_to_hole_distance_is_50_mm_on_held_out_placements(real):
         if r["model"] != "nominal" and r["model"].startswith("panda_3__") and r["validation"].startswith("panda_3__"):
             assert abs(r["distance_mm"] - 50) < 0.3, r                 # measured: ≤ 0.14 mm
             if r["model"] == r["validation"]:
-                assert abs(r["distance_mm"] - 50) < 0.01               # the known distance of the fit
+                # the fit's socket centres are 50 mm apart; with the evidence prior the mean
+                # predictions may sit within their own 1σ (~0.02 mm per socket) of them
+                assert abs(r["distance_mm"] - 50) < 0.1
 
 
 def test_mukca_model_transfers_to_another_recording_of_the_same_robot(real):

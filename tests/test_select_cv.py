@@ -82,8 +82,11 @@ def test_ladder_and_groups():
     assert "full geometry + compliance" in ladder and "joint offsets + compliance" in ladder   # panda has inertials
     assert all("d1" in kw["fix"] for kw in ladder.values())                # the dataset's fix holds everywhere
     assert not any(nm.startswith("theta") for nm in ladder["joint offsets"]["fix"])
-    assert sum("prior" in kw for kw in ladder.values()) == 2
-    assert "full geometry + compliance" not in cv_ladder(load_model("aubo_i5"), spec)   # no inertials
+    assert sum(isinstance(kw.get("prior"), dict) for kw in ladder.values()) == 2
+    assert ladder["full geometry, prior from the evidence"]["prior"] == "evidence"
+    assert ladder["full geometry + compliance, prior from the evidence"]["prior"] == "evidence"
+    aubo = cv_ladder(load_model("aubo_i5"), spec)
+    assert "full geometry + compliance" not in aubo and "full geometry + compliance, prior from the evidence" not in aubo
     sockets = Measurements(np.zeros((6, 7)), socket=np.array([0, 0, 1, 1, 2, 2]))
     assert np.array_equal(cv_groups(sockets), [0, 0, 1, 1, 2, 2])          # a socket is never split
     with pytest.raises(ValueError, match="select"):
@@ -116,7 +119,7 @@ def test_select_cv_through_pipeline_run(tmp_path):
     assert sel[1] == sel[2]
     s = sel[1]
     best = min((r for r in s["table"] if r["cv_rms"] is not None), key=lambda r: r["cv_rms"])
-    assert best["candidate"] == s["best"] and len(s["table"]) == 7
+    assert best["candidate"] == s["best"] and len(s["table"]) == 9
     report = (tmp_path / "reports/RSAcv/report.md").read_text()
     assert "## Model selection (cross-validation)" in report and f"**{s['best']}** (selected)" in report
     assert "Why: lowest" in report
@@ -141,3 +144,24 @@ def test_check_suggests_select_cv_for_a_small_dataset(monkeypatch, tmp_path):
         cfg = SimpleNamespace(datasets={"T": DatasetSpec(method="mocap", sessions=["t"], select=select)})
         _, warns = C.check_dataset(None, cfg, "T", tmp_path)
         assert any("select: cv" in w for w in warns) == expect, (select, rows, warns)
+
+
+def test_prior_record_says_which_prior_the_model_had():
+    """The record's prior is the evidence's groups, the dataset's prior, or — under select: cv —
+    the winner's own (none when the winner has none, whatever the dataset's prior)."""
+    from types import SimpleNamespace
+
+    from cobot_calib.identify.least_squares import prior_sigmas
+    from cobot_calib.tasks.methods import prior_record
+
+    panda = load_model("panda")
+    given = DatasetSpec(method="mocap", sessions=["s"], prior={"length": 1e-3, "angle": 2e-3})
+    cv = given.model_copy(update={"select": "cv"})
+    ev = SimpleNamespace(prior_groups={"length": 4e-4, "twist": 1e-3, "offset": 5e-3}, prior={"a1": 4e-4})
+    assert prior_record(ev, given) == {"from": "evidence", "length": 4e-4, "twist": 1e-3, "offset": 5e-3}
+    fixed = SimpleNamespace(prior_groups={}, prior=prior_sigmas(panda, 1e-3, 2e-3))
+    assert prior_record(fixed, given) == {"length": 1e-3, "angle": 2e-3, "tool": None}
+    none = SimpleNamespace(prior_groups={}, prior={})
+    assert prior_record(none, given) is None and prior_record(none, cv) is None
+    won = SimpleNamespace(prior_groups={}, prior=prior_sigmas(panda.with_tool_points([[0, 0, 0.1]]), 2e-4, 3e-4, tool=5e-4))
+    assert prior_record(won, cv) == {"length": 2e-4, "angle": 3e-4, "tool": 5e-4}

@@ -548,7 +548,13 @@ def dataset_report(catalog, ds: str, models: list[dict], stats: pd.DataFrame, fi
     if extra.get("verdict"):
         lines.append("- verdict: " + extra["verdict"].split(":", 1)[-1].strip() if ":" in extra["verdict"] else extra["verdict"])
     prior = (_pooled(models) or {}).get("prior")
-    if prior:
+    if prior and prior.get("from") == "evidence":
+        lines.append("- prior (MAP around nominal, 1σ chosen by the evidence of the training data): "
+                     + ", ".join(f"{prior[g] * MM:.3g} mm on the DH lengths" if g == "length" else
+                                 f"{np.degrees(prior[g]):.3g}° on the {'twists' if g == 'twist' else 'joint offsets'}"
+                                 for g in ("length", "twist", "offset") if g in prior)
+                     + "; the σ below are posterior")
+    elif prior:
         lines.append(f"- prior (MAP around nominal, 1σ): {prior['length'] * MM:g} mm on the DH lengths, "
                      f"{np.degrees(prior['angle']):g}° on the DH angles"
                      + (f", {prior['tool'] * MM:g} mm on the tool point" if prior.get("tool") else "")

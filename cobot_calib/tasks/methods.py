@@ -17,6 +17,7 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
+from cobot_calib.config import Prior
 from cobot_calib.errors import InputError
 from cobot_calib.identify.degeneracy import degeneracy_warnings
 from cobot_calib.identify.least_squares import Measurements, fit_nominal_mean, identify, prior_sigmas
@@ -119,9 +120,11 @@ def _fix_list(fix) -> list[str]:
 def cv_ladder(start: RobotModel, spec) -> dict[str, dict]:
     """The candidates of ``select: cv`` (METHOD.md §5 "Model selection"), as :func:`identify`
     keywords: registration only (every DH parameter fixed), joint offsets (θ_i only), full
-    geometry, full with a prior (the dataset's, else 1 mm / 0.1° and 0.2 mm / 0.02°), and —
-    when the robot has inertials — the offsets and the full geometry with joint compliance
-    (the dataset's ``compliance:`` joints, default all). The dataset's ``fix:`` holds in all."""
+    geometry, full with a prior (the dataset's, else 1 mm / 0.1° and 0.2 mm / 0.02°), full with
+    the evidence's prior (:mod:`cobot_calib.identify.evidence`), and — when the robot has
+    inertials — the offsets, the full geometry and the full geometry with the evidence's prior,
+    each with joint compliance (the dataset's ``compliance:`` joints, default all). The
+    dataset's ``fix:`` holds in all."""
     names = start.parameter_names()
     base_fix = _fix_list(_fix(spec))
     dh = [n for n in names if n.rstrip("0123456789") in ("a", "d", "alpha", "theta")]
@@ -131,11 +134,12 @@ def cv_ladder(start: RobotModel, spec) -> dict[str, dict]:
         return {"fix": list(dict.fromkeys(base_fix + extra))}
 
     ladder = {"registration only": fixed(dh), "joint offsets": fixed(not_theta), "full geometry": fixed([])}
-    priors = [spec.prior.model_dump()] if spec.prior else [{"length": 1e-3, "angle": np.radians(0.1)},
-                                                            {"length": 2e-4, "angle": np.radians(0.02)}]
+    priors = ([spec.prior.model_dump()] if isinstance(spec.prior, Prior) else
+              [{"length": 1e-3, "angle": np.radians(0.1)}, {"length": 2e-4, "angle": np.radians(0.02)}])
     for p in priors:
         label = f"full, prior {p['length'] * 1e3:g} mm / {np.degrees(p['angle']):.3g}°"
         ladder[label] = {**fixed([]), "prior": prior_sigmas(start, **p)}
+    ladder["full geometry, prior from the evidence"] = {**fixed([]), "prior": "evidence"}
     try:
         comp = _compliance(start, spec.model_copy(update={"compliance": spec.compliance or True}))
     except InputError:
@@ -143,7 +147,23 @@ def cv_ladder(start: RobotModel, spec) -> dict[str, dict]:
     if comp:
         ladder["joint offsets + compliance"] = {**fixed(not_theta), **comp}
         ladder["full geometry + compliance"] = {**fixed([]), **comp}
+        ladder["full geometry + compliance, prior from the evidence"] = {**fixed([]), "prior": "evidence", **comp}
     return ladder
+
+
+def prior_record(res, spec) -> dict | None:
+    """What the model's prior was, for its record and report: the dataset's ``prior:``, the
+    evidence's 1σ per group (``from: evidence``), or the prior of the ``select: cv`` winner."""
+    if res.prior_groups:
+        return {"from": "evidence", **{g: float(v) for g, v in res.prior_groups.items()}}
+    if not res.prior:
+        return None
+    if isinstance(spec.prior, Prior) and spec.select is None:
+        return spec.prior.model_dump()
+    kinds = {nm.rstrip("0123456789"): v for nm, v in res.prior.items()}      # a select: cv candidate's
+    return {"length": float(kinds.get("a", kinds.get("d", np.nan))),
+            "angle": float(kinds.get("alpha", kinds.get("theta", np.nan))),
+            "tool": next((float(v) for nm, v in res.prior.items() if nm.startswith("tool")), None)}
 
 
 def _estimate(kind: str, start: RobotModel, meas: Measurements, spec, identify_base: bool, options=None):
@@ -156,7 +176,8 @@ def _estimate(kind: str, start: RobotModel, meas: Measurements, spec, identify_b
         return fit_nominal_mean(start, meas, loss=spec.loss, **kw)
     if options is not None:                       # a select: cv candidate (fix and prior its own)
         return identify(start, meas, loss=spec.loss, **{**kw, **options})
-    prior = prior_sigmas(start, **spec.prior.model_dump()) if spec.prior else None
+    prior = (spec.prior if spec.prior == "evidence" else
+             prior_sigmas(start, **spec.prior.model_dump()) if spec.prior else None)
     return identify(start, meas, loss=spec.loss, prior=prior, **kw, **_compliance(start, spec))
 
 
@@ -255,7 +276,7 @@ def fit_least_squares(catalog, name: str, spec, root=None) -> list[Fitted]:
             res = _estimate(_ESTIMATORS[method], start, used, spec, identify_base=not closed, options=chosen)
         res.warnings += degeneracy_warnings(res, used, fix=_fix(spec), identify_base=not closed, rtol=spec.rtol)
         ident = res.identifiability
-        prior = spec.prior.model_dump() if spec.prior else None
+        prior = prior_record(res, spec)
         record = ModelRecord(
             label=label, frame=frame, method=res.method, samples=int(len(idx)), samples_available=int(n_all),
             rms=float(res.rms), rms_start=float(res.rms_start), trusted=bool(res.trusted),

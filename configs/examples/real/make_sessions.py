@@ -184,9 +184,12 @@ def write_mukca(ext: Path, raw: Path, configs: Path, units: list[str] | None = N
             pls = placements[folder]
             for pl in pls:
                 ds = dataset_name(folder, pl)
-                # what a lab writes for a Panda: its joints are elastic under gravity (issue 15 item 4)
+                # what a lab writes for a Panda: its joints are elastic under gravity (issue 15 item 4);
+                # one placement cannot be cross-validated (two sockets), so the prior strength comes
+                # from the training data's evidence
                 datasets[ds] = {**_closed_chain(folder, [pl], f"{folder}: identified on placement '{pl}' only, "
-                                                "with joint compliance under gravity"), "compliance": True}
+                                                "with joint compliance under gravity and the evidence's prior"),
+                                "compliance": True, "prior": "evidence"}
                 validation.append(ds)
             if len(pls) > 1:
                 datasets[f"{folder}__all"] = _closed_chain(folder, pls, f"{folder}: pooled over its {len(pls)} placements")
@@ -537,7 +540,8 @@ def mukca_compliance(ext: Path, configs: Path, folder: str) -> dict:
                 abs(float(np.linalg.norm(c[0] - c[1])) - HOLE_DISTANCE) * 1e3)
 
     out = {}
-    for variant, kw in (("rigid", {}), ("compliance", {"compliance": inert})):
+    for variant, kw in (("rigid", {}), ("compliance", {"compliance": inert}),
+                        ("compliance + evidence", {"compliance": inert, "prior": "evidence"})):
         per = {}
         for pl, (q, s) in data.items():
             res = identify(nominal, Measurements(q, socket=s, distances=((0, 1, HOLE_DISTANCE),)), **kw)
@@ -550,6 +554,31 @@ def mukca_compliance(ext: Path, configs: Path, folder: str) -> dict:
         out[variant] = {"models": per, "typical_spread_rms_mm": float(np.median(sp)), "typical_dd_mm": float(np.median(dd)),
                         "worst_spread_rms_mm": float(max(sp)), "worst_dd_mm": float(max(dd))}
     return out
+
+
+def mukca_floor(ext: Path, configs: Path, folder: str) -> dict:
+    """What the model class reaches on ``folder`` when nothing is held out: one model fitted on
+    all its placements (one 50 mm distance each; compliance and the evidence prior, as the
+    configs), scored in-sample on each placement — median and worst RMS spread and |Δd| (mm).
+    A held-out target below this floor is out of reach of any model of this class."""
+    from cobot_calib.identify.least_squares import Measurements, identify
+    from cobot_calib.identify.validation import closed_chain_errors, predicted_points, socket_centres
+    from cobot_calib.io.models import load_model
+    nominal = load_model(configs / "panda_mukca.yaml")
+    pls = mukca_placements(ext.resolve())[folder]
+    data = [_mukca_q(ext, folder, pl) for pl in pls]
+    q = np.vstack([d[0] for d in data])
+    socket = np.concatenate([d[1] + 2 * i for i, d in enumerate(data)])
+    dist = tuple((2 * i, 2 * i + 1, HOLE_DISTANCE) for i in range(len(pls)))
+    res = identify(nominal, Measurements(q, socket=socket, distances=dist),
+                   compliance=panda_inertials(nominal), prior="evidence")
+    sp, dd = [], []
+    for qq, s in data:
+        c = socket_centres(predicted_points(res.model, qq)[:, 0], s)
+        sp.append(float(np.sqrt(np.mean(closed_chain_errors(res.model, qq, s) ** 2)) * 1e3))
+        dd.append(abs(float(np.linalg.norm(c[0] - c[1])) - HOLE_DISTANCE) * 1e3)
+    return {"placements": len(pls), "spread_rms_mm": float(np.median(sp)), "dd_mm": float(np.median(dd)),
+            "worst_spread_rms_mm": float(max(sp)), "worst_dd_mm": float(max(dd)), "per_placement_spread_mm": sp}
 
 
 def tiago_compliance(ext: Path) -> list[dict]:
@@ -605,7 +634,9 @@ def tiago_cv(ext: Path, k: int = 5, seed: int = 0) -> dict:
     offsets = [n for n in names if n.startswith(("a", "d")) and n != "d1"] + ["theta1"]
     ladder = {"registration": {"fix": dh}, "offsets": {"fix": offsets}, "full": {},
               "offsets + compliance": {"fix": offsets, "compliance": inert}, "full + compliance": {"compliance": inert},
-              "full, prior 1 mm / 0.1°": {"prior": prior_sigmas(nominal, TIAGO_PRIOR["length"], TIAGO_PRIOR["angle"])}}
+              "full, prior 1 mm / 0.1°": {"prior": prior_sigmas(nominal, TIAGO_PRIOR["length"], TIAGO_PRIOR["angle"])},
+              "full, evidence prior": {"prior": "evidence"},
+              "full + compliance, evidence prior": {"compliance": inert, "prior": "evidence"}}
     sel = cross_validate(nominal.with_tool_points(np.zeros((4, 3))), Measurements(q, points=pts), ladder,
                          groups=np.arange(len(q)), k=k, seed=seed, common={"identify_base": True})
     res, scores = sel.model, {}
