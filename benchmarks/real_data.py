@@ -182,6 +182,23 @@ def main(argv=None) -> int:
             print("\nMUKCa floor: one model (compliance + evidence prior) fitted on all of the unit's placements, "
                   "scored in-sample, mm")
             print_table(floor_rows, list(floor_rows[0]))
+    # what the single-placement models leave on the other placements: periodic share by joint,
+    # spread inside / outside the training joint ranges
+    left, left_rows = {}, []
+    if not args.no_compliance:
+        for unit in units:
+            r = left[unit] = ms.mukca_residuals(ext, configs, unit)
+            g = r["by_group"]
+            left_rows.append({"unit": unit, "pairs": r["pairs"],
+                              "once-per-turn share, joints 1–7 (chance)":
+                                  " ".join(f"{v:.2f}" for v in r["periodic_share_by_joint"]) + f" ({r['chance']:.2f})",
+                              "spread in range / out of range": f"{g['in the training range'] or float('nan'):.3f} / "
+                                                                f"{g['out of range'] or float('nan'):.3f}",
+                              "out of range (samples)": f"{g['out of range (share of samples)']:.0%}"})
+        if left_rows:
+            print("\nMUKCa, what is left on held-out placements (compliance + evidence prior models; medians over "
+                  "model × held-out placement; spread in mm, inside / outside the training joint ranges ± 0.05 rad)")
+            print_table(left_rows, list(left_rows[0]))
     comp_tiago = []
     if not args.no_tiago and not args.no_compliance:
         comp_tiago = ms.tiago_compliance(ext)
@@ -202,7 +219,7 @@ def main(argv=None) -> int:
         print(f"  target below FIGAROH full_params on all three: {'met' if cv['met'] else 'NOT met'} ("
               + ", ".join(f"{sc[s] - FIGAROH_FULL[k]:+.2f}" for k, s in TIAGO_HELD_OUT.items()) + " mm)")
     payload = {"external": str(ext), "tiago_cv_api": cv, "compliance_api": {"mukca": comp_mukca, "tiago": comp_tiago},
-               "mukca_floor": floor, "seconds": seconds, "exit_codes": out["exit_codes"],
+               "mukca_floor": floor, "mukca_residuals": left, "seconds": seconds, "exit_codes": out["exit_codes"],
                              "plain_configs": plain, "mukca_targets_mm": MUKCA_TARGETS, "mukca": mukca,
                              "mukca_met": met, "tiago": tiago, "models": trusted,
                              "met": bool(met) and all(met.values()) and bool(tiago.get("met", args.no_tiago))}

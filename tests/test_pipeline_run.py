@@ -220,6 +220,7 @@ def test_check_dataset_with_poor_coverage_suggests_a_prior(tmp_path):
         assert "poor joint coverage" in out.stdout
         outs[ds] = out.stdout
     assert "give the dataset a prior" in outs["bare"] and "give the dataset a prior" not in outs["with_prior"]
+    assert "`prior: evidence`" in outs["bare"]
 
 
 def test_evidence_prior_is_used_and_reported(project):

@@ -273,3 +273,17 @@ def test_tiago_protocol_hashes_are_checked(real, tmp_path):
     (fake / fname).write_text("x1,y1,z1\n0,0,0\n")
     with pytest.raises(SystemExit, match="sha256"):
         real["ms"].tiago_files(tmp_path)
+
+
+def test_tiago_cv_model_is_trusted_and_below_figaroh(real):
+    """The scored TIAGo model (select: cv, compliance: true): the 5-fold CV on the training file
+    picks the full geometry with compliance and the evidence's prior; the model is trusted (its
+    large arm_5 zero is a note, not a slide) and its BL RMSE without re-registration is below
+    FIGAROH full_params' 3.07 / 2.83 / 2.44 mm (measured 2.94 / 2.71 / 2.39)."""
+    src = yaml.safe_load((real["root"] / "reports/tiago/tiago_cv/model.yaml").read_text())["source"]
+    assert src["selection"]["best"] == "full geometry + compliance, prior from the evidence"
+    assert src["prior"]["from"] == "evidence" and src["trusted"], src["warnings"]
+    assert any(w.startswith("large joint offsets, well determined (theta6") for w in src["warnings"])
+    r = {(x["model"], x["validation"]): x for x in real["out"]["extras"]["tiago"] if not x["realigned"]}
+    for s, ref in zip(HELD_OUT, (3.07, 2.83, 2.44)):
+        assert r[("tiago_cv", s)]["bl_rms_mm"] < ref, (s, r[("tiago_cv", s)]["bl_rms_mm"])

@@ -163,8 +163,8 @@ def check_dataset(catalog, cfg, name: str, out_dir: Path) -> tuple[list[str], li
                               f"{name}: pooled joint coverage")
     if warns and spec.method in ("closed_chain", "mocap") and spec.prior is None:
         warns.append("with this coverage the fit may follow the noise: record more motion, or give the dataset "
-                     "a prior around nominal (`prior: {length: <m>, angle: <rad>}`, the robot's tolerances; "
-                     "README, Prior)")
+                     "a prior around nominal (`prior: evidence` lets these data choose its strength, or "
+                     "`prior: {length: <m>, angle: <rad>}`, the robot's tolerances; README, Prior)")
     if spec.method in ("closed_chain", "mocap") and spec.select is None and len(q) < SMALL_DATASET_SAMPLES:
         warns.append(f"a small data set ({len(q)} samples / postures, fewer than {SMALL_DATASET_SAMPLES}): how many "
                      "parameters it supports is an empirical question — let cross-validation on these training "

@@ -581,6 +581,64 @@ def mukca_floor(ext: Path, configs: Path, folder: str) -> dict:
             "worst_spread_rms_mm": float(max(sp)), "worst_dd_mm": float(max(dd)), "per_placement_spread_mm": sp}
 
 
+RANGE_MARGIN = 0.05      # rad: a held-out posture within the training ranges ± this is "in range"
+
+
+def periodic_share(r: np.ndarray, q: np.ndarray, socket: np.ndarray) -> np.ndarray:
+    """Per joint j, the share of the residual variance that a once-per-turn function of q_j,
+    ``A sin q_j + B cos q_j + c`` per coordinate and socket (3×2 coefficients plus the socket
+    means), explains — ``r`` the ``(N, 3)`` residual vectors. By chance alone about
+    2/(samples per socket) is explained."""
+    out = np.zeros(q.shape[1])
+    for j in range(q.shape[1]):
+        res = r.copy()
+        for k in np.unique(socket):
+            m = socket == k
+            X = np.column_stack([np.sin(q[m, j]), np.cos(q[m, j]), np.ones(m.sum())])
+            coef, *_ = np.linalg.lstsq(X, r[m], rcond=None)
+            res[m] = r[m] - X @ coef
+        centred = np.vstack([r[socket == k] - r[socket == k].mean(axis=0) for k in np.unique(socket)])
+        out[j] = 1.0 - float(np.sum(res ** 2)) / float(np.sum(centred ** 2))
+    return out
+
+
+def mukca_residuals(ext: Path, configs: Path, folder: str) -> dict:
+    """What the single-placement models (compliance + evidence prior, as the configs) leave on the
+    folder's other placements: per joint, the median over (model, held-out placement) of the
+    residual variance a once-per-turn term in that joint explains (:func:`periodic_share`), and
+    the held-out RMS spread by posture group as in FIGAROH's protocol: postures inside the
+    training placement's joint ranges (± ``RANGE_MARGIN``) and outside (extrapolation), medians
+    over the pairs, mm (and each group's share of the samples)."""
+    from cobot_calib.identify.least_squares import Measurements, identify
+    from cobot_calib.identify.validation import predicted_points, socket_centres
+    from cobot_calib.io.models import load_model
+    nominal = load_model(configs / "panda_mukca.yaml")
+    inert = panda_inertials(nominal)
+    pls = mukca_placements(ext.resolve())[folder]
+    data = {pl: _mukca_q(ext, folder, pl) for pl in pls}
+    shares, groups = [], {}
+    chance = []
+    for pl, (q, s) in data.items():
+        res = identify(nominal, Measurements(q, socket=s, distances=((0, 1, HOLE_DISTANCE),)),
+                       compliance=inert, prior="evidence")
+        for o in pls:
+            if o == pl:
+                continue
+            qq, ss = data[o]
+            p = predicted_points(res.model, qq)[:, 0]
+            r = p - socket_centres(p, ss)[ss]
+            shares.append(periodic_share(r, qq, ss))
+            chance.append(2.0 / np.mean(np.bincount(ss)))
+            e = np.linalg.norm(r, axis=1)
+            inside = np.all((qq >= q.min(axis=0) - RANGE_MARGIN) & (qq <= q.max(axis=0) + RANGE_MARGIN), axis=1)
+            for name, m in (("in the training range", inside), ("out of range", ~inside)):
+                groups.setdefault(name, []).append(float(np.sqrt(np.mean(e[m] ** 2)) * 1e3) if m.any() else np.nan)
+                groups.setdefault(f"{name} (share of samples)", []).append(float(m.mean()))
+    med = np.median(np.array(shares), axis=0)
+    return {"pairs": len(shares), "periodic_share_by_joint": [float(v) for v in med], "chance": float(np.median(chance)),
+            "by_group": {k: float(np.nanmedian(v)) if np.isfinite(v).any() else None for k, v in groups.items()}}
+
+
 def tiago_compliance(ext: Path) -> list[dict]:
     """TIAGo models fitted on the training file by the API (plain start: URDF only), rigid and
     with joint compliance; BL norm RMSE (mm) with the model's own world→base on every file."""
