@@ -136,6 +136,9 @@ def main(argv=None):
                 # the same data with the optional prior (1σ = the simulator's true-robot error sizes)
                 e_prior = workspace_error(identify(nominal, meas, point_sigma=max(sigma, 1e-6), prior=prior).model,
                                           true, q_valid)
+                # and with the prior strength chosen by the data's evidence (no true sizes given)
+                ev = identify(nominal, meas, point_sigma=max(sigma, 1e-6), prior="evidence")
+                e_ev = workspace_error(ev.model, true, q_valid)
                 cov, _ = joint_coverage(Q_all, nominal.q_min, nominal.q_max, bins=BINS)
                 per_session = np.array([joint_coverage(q[k][a], nominal.q_min, nominal.q_max, bins=BINS)[0]
                                         for k in range(3) for a in arms])          # (15, n)
@@ -152,6 +155,8 @@ def main(argv=None):
                              "error_rms": float(np.sqrt(np.mean(e ** 2))), "workspace_sigma": res.workspace_sigma,
                              "expected_improvement": expected_improvement(res.workspace_sigma, res.workspace_correction),
                              "error_mean_prior": float(e_prior.mean()), "error_max_prior": float(e_prior.max()),
+                             "error_mean_evidence": float(e_ev.mean()), "error_max_evidence": float(e_ev.max()),
+                             "evidence_sigmas": dict(ev.prior_groups),
                              "rank": res.identifiability.rank, "candidates": len(res.identifiability.names),
                              "condition_number": res.identifiability.condition_number,
                              "fixed": list(res.identifiability.fixed), "rms": res.rms, "trusted": res.trusted,
@@ -166,6 +171,7 @@ def main(argv=None):
                        "error_mean": float(np.mean([r["error_mean"] for r in rs])),
                        "error_max": float(np.max([r["error_max"] for r in rs])),
                        "error_mean_prior": float(np.mean([r["error_mean_prior"] for r in rs])),
+                       "error_mean_evidence": float(np.mean([r["error_mean_evidence"] for r in rs])),
                        "error_rms": float(np.sqrt(np.mean([r["error_rms"] ** 2 for r in rs]))),
                        "workspace_sigma": float(np.sqrt(np.mean([r["workspace_sigma"] ** 2 for r in rs]))),
                        "untrusted": int(sum(not r["trusted"] for r in rs)),
@@ -181,6 +187,7 @@ def main(argv=None):
              "worst session, worst joint": f"{lv['session_coverage_min']:.2f}", "mean error mm": f"{lv['error_mean'] * 1e3:.4f}",
              "max error mm": f"{lv['error_max'] * 1e3:.3f}",
              "mean error with prior mm": f"{lv['error_mean_prior'] * 1e3:.4f}",
+             "with evidence prior mm": f"{lv['error_mean_evidence'] * 1e3:.4f}",
              "RMS error / reported 1σ mm": f"{lv['error_rms'] * 1e3:.3f} / {lv['workspace_sigma'] * 1e3:.3f}",
              "untrusted": f"{lv['untrusted']}/{replicates}", "rank": lv["rank"],
              "cond": f"{lv['condition_number']:.3g}", "≤ 0.1 mm": "yes" if lv["error_mean"] <= TARGET else "no"}
@@ -200,7 +207,8 @@ def main(argv=None):
             f"{levels[-1]['session_coverage_min']:.2f} of its worst joint)")
     print(f"nominal model: {levels[0]['error_nominal'] * 1e3:.3f} mm mean error; 'with prior': the same data "
           f"identified with identify(prior=prior_sigmas(nominal, {setup.true_robot.length_sigma * 1e3:g} mm, "
-          f"{setup.true_robot.angle_sigma_deg:g}°)) — the simulator's true-robot error sizes")
+          f"{setup.true_robot.angle_sigma_deg:g}°)) — the simulator's true-robot error sizes; 'with evidence "
+          f"prior': identify(prior='evidence'), the prior's strength chosen by the data")
     print(f"plot: {png.relative_to(ROOT)}; total {seconds:.0f} s")
     write_json("coverage", {
         "quick": args.quick, "config": setup.source, "seed": setup.seed, "provenance": provenance(),
