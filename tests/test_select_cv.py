@@ -165,3 +165,25 @@ def test_prior_record_says_which_prior_the_model_had():
     assert prior_record(none, given) is None and prior_record(none, cv) is None
     won = SimpleNamespace(prior_groups={}, prior=prior_sigmas(panda.with_tool_points([[0, 0, 0.1]]), 2e-4, 3e-4, tool=5e-4))
     assert prior_record(won, cv) == {"length": 2e-4, "angle": 3e-4, "tool": 5e-4}
+
+
+def test_check_suggests_the_evidence_prior_for_one_socket_pair(monkeypatch, tmp_path):
+    """A small closed-chain dataset on one socket pair cannot be cross-validated (each fold would
+    lose the distance): ``pipeline check`` suggests ``prior: evidence``, not ``select: cv`` — and
+    nothing once the dataset has a prior; three sockets get the select: cv advice."""
+    from types import SimpleNamespace
+
+    from cobot_calib.report import check as C
+
+    panda = load_model("panda")
+    monkeypatch.setattr(C, "load_session", lambda catalog, s: SimpleNamespace(robot="panda", point=s[:2]))
+    monkeypatch.setattr(C, "session_model", lambda spec: panda)
+    monkeypatch.setattr(C, "read_samples", lambda catalog, s, spec, model: SimpleNamespace(
+        q=panda.random_configurations(30, rng=0)))
+    monkeypatch.setattr(C, "coverage_section", lambda *a, **k: [])
+    for sessions, prior, evidence, cv in ((["h0", "h1"], None, True, False), (["h0", "h1"], "evidence", False, False),
+                                          (["h0", "h1", "h2"], None, False, True)):
+        cfg = SimpleNamespace(datasets={"T": DatasetSpec(method="closed_chain", sessions=sessions, prior=prior)})
+        _, warns = C.check_dataset(None, cfg, "T", tmp_path)
+        assert any("`prior: evidence`" in w and "socket" in w for w in warns) == evidence, (sessions, prior, warns)
+        assert any("select: cv" in w for w in warns) == cv, (sessions, prior, warns)

@@ -150,10 +150,11 @@ SMALL_DATASET_SAMPLES = 200
 def check_dataset(catalog, cfg, name: str, out_dir: Path) -> tuple[list[str], list[str]]:
     """Pooled joint coverage of a dataset's sessions against the measured threshold."""
     spec = cfg.datasets[name]
-    qs, model = [], None
+    qs, model, points = [], None, set()
     for s in spec.sessions:
         ss = load_session(catalog, s)
         model = session_model(ss)
+        points.add(getattr(ss, "point", None) or s)
         qs.append(read_samples(catalog, s, ss, model).q)
     q = np.vstack(qs)
     warns: list[str] = []
@@ -165,7 +166,13 @@ def check_dataset(catalog, cfg, name: str, out_dir: Path) -> tuple[list[str], li
         warns.append("with this coverage the fit may follow the noise: record more motion, or give the dataset "
                      "a prior around nominal (`prior: evidence` lets these data choose its strength, or "
                      "`prior: {length: <m>, angle: <rad>}`, the robot's tolerances; README, Prior)")
-    if spec.method in ("closed_chain", "mocap") and spec.select is None and len(q) < SMALL_DATASET_SAMPLES:
+    small = spec.method in ("closed_chain", "mocap") and spec.select is None and len(q) < SMALL_DATASET_SAMPLES
+    if small and spec.method == "closed_chain" and len(points) <= 2:
+        if spec.prior is None:
+            warns.append(f"a small data set ({len(q)} samples) on {len(points)} socket(s): folds grouped by socket "
+                         "would each lose the known distance, so cross-validation cannot choose the model — let "
+                         "the data's evidence choose a prior's strength instead (`prior: evidence`; README, Prior)")
+    elif small:
         warns.append(f"a small data set ({len(q)} samples / postures, fewer than {SMALL_DATASET_SAMPLES}): how many "
                      "parameters it supports is an empirical question — let cross-validation on these training "
                      "data choose the model (`select: cv`: registration only / joint offsets / full / + joint "
