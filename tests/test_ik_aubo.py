@@ -187,3 +187,22 @@ def test_nearest_solution_and_continuous_following():
     weights = np.array([1, 1, 1, 0, 0, 0.0])
     _, qw, _ = nearest_solution(res.q[0], res.valid[0], q0, AUBO, weights)
     assert np.allclose(qw[:3], q0[:3], atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1), st.floats(-11.0, -3.0))
+@example(0, -7.0)          # |sin θ5| = 1e-7: inside the reported singular zone, not exactly singular
+def test_near_wrist_singular_poses_keep_a_valid_branch(seed, log_s5):
+    """Poses with |sin θ5| between 1e-11 and 1e-3 (reported wrist-singular below 1e-6) still have
+    a valid branch that reproduces them: q_6 comes from the closed form unless sin θ5 vanishes to
+    round-off (before, 5–9 % of the poses with |sin θ5| in 1e-10…1e-6 had none)."""
+    rng = np.random.default_rng(seed)
+    q = AUBO.random_configurations(20, rng=seed)
+    q[:, 4] = rng.choice([-1.0, 1.0], 20) * 10.0 ** log_s5 - AUBO.theta[4]
+    q = np.clip(q, AUBO.q_min, AUBO.q_max)
+    T = fk(AUBO, q)
+    res = ik(AUBO, T)
+    assert res.valid.any(axis=1).all(), np.flatnonzero(~res.valid.any(axis=1))
+    assert_solutions_reproduce(AUBO, res, T)
+    if 10.0 ** log_s5 < 0.9e-6:                      # still reported as wrist singular
+        assert res.wrist_singular.any(axis=1).all()

@@ -49,6 +49,7 @@ N_BRANCHES = 8
 BRANCH_SIGNS = np.array([[1 - 2 * ((k >> b) & 1) for b in range(3)] for k in range(N_BRANCHES)], float)
 AUBO_ALPHA = np.array([0.0, -np.pi / 2, np.pi, np.pi, -np.pi / 2, np.pi / 2])
 SINGULAR_TOL = 1e-6
+WRIST_ZERO = 1e-12    # |sin θ5| below this: θ4 and θ6 turn about one axis, q6_singular is used
 REACH_SLACK = 1e-8    # relative slack before a pose counts as out of reach (rounding, amplified near
                       # the wrist singularity); the FK check of every solution stays the arbiter
 
@@ -126,8 +127,9 @@ def ik(model: RobotModel, T_world_tool, *, q6_singular=0.0, tol: float = 1e-9,
     """All closed-form IK solutions [1.10–1.11] of tool poses ``T_world_tool`` ``(N, 4, 4)``
     or ``(4, 4)`` (the model's ``T_world_base`` and ``T_last_tool`` are undone first).
 
-    ``q6_singular``: q_6 (scalar or ``(N,)``) used where the wrist is singular (|sin θ5| <
-    ``tol_singular``); ``tol``: FK acceptance threshold in m and rad.
+    ``q6_singular``: q_6 (scalar or ``(N,)``) used where the wrist is exactly singular
+    (|sin θ5| < ``WRIST_ZERO``: θ4 and θ6 turn about the same axis); ``tol_singular``: below it
+    a pose is reported as wrist singular; ``tol``: FK acceptance threshold in m and rad.
     """
     check_structure(model)
     T = np.asarray(T_world_tool, dtype=float)
@@ -161,9 +163,12 @@ def _ik(model: RobotModel, T: np.ndarray, q6_singular, tol: float, tol_singular:
     za = np.einsum("nkj,nj->nk", z2, a_)
     s5abs = np.hypot(zn, zo)
     t5 = np.arctan2(wr * s5abs, za)
-    singular5 = s5abs < tol_singular
+    # q_6 is free only where sin θ5 vanishes to round-off; between that and ``tol_singular`` the
+    # pose is flagged singular but still determines t_6 (choosing q6_singular there would miss it
+    # by ~|sin θ5|·Δq_6, beyond the FK check; the closed form, polished below, does not)
+    free6 = s5abs < WRIST_ZERO
     t6_ref = np.broadcast_to(np.asarray(q6_singular, float), (N,))[:, None] + th[5]
-    t6 = np.where(singular5, t6_ref, np.arctan2(wr * zo, -wr * zn))
+    t6 = np.where(free6, t6_ref, np.arctan2(wr * zo, -wr * zn))
 
     # 4. planar 3R chain of joints 2–4
     T01 = dh_transform("modified_dh", a[0], al[0], d[0], t1)                  # [1.1], batched
