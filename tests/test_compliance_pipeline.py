@@ -140,6 +140,19 @@ def test_api_identifies_compliance_within_its_sigma():
     assert rms < 1.5 * 5e-5 * np.sqrt(3) < rms_rigid
 
 
+def test_fit_uses_the_torques_its_consumers_compute():
+    """The identified model's consumers compute τ with its own (identified) geometry; the fit
+    re-solves with those torques, so its residuals are the consumers' (noise-free data: before,
+    τ of the start geometry left 5.6 µm between the two and 8 µm RMS)."""
+    from cobot_calib.identify.validation import mocap_errors
+
+    m, truth, q, p = _compliant_data(noise=0.0)
+    res = api.identify_mocap(m, q, p, compliance=True)
+    e = mocap_errors(res.model, q, p, align=False)
+    assert np.nanmax(np.abs(res.residuals - e)) < 1e-9
+    assert np.sqrt(np.nanmean(e ** 2)) < 2e-6
+
+
 def test_a_compliant_start_is_held_not_counted_twice():
     """Identifying the geometry from a compliant start (no compliance asked): the start's
     compliance is applied to the joints once and kept on the result (a rigid start cannot fit)."""

@@ -353,8 +353,9 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
 
     ``compliance``: :class:`cobot_calib.kinematics.gravity.Inertials` — identify the joint
     compliances ``c_i ≥ 0`` (rad/N·m) of ``q_eff = q + c·τ(q)`` with the geometry (METHOD.md §5
-    "Non-geometric errors"); τ, the gravity load torques, are computed once with the start
-    model (the geometric correction changes them by far less than their own uncertainty).
+    "Non-geometric errors"); τ, the gravity load torques, are computed with the start model,
+    then with the identified geometry and the fit solved again with them, up to
+    ``TORQUE_UPDATES`` times (the torques every consumer of the model computes).
     ``compliance_joints``: 0-based joints (default all); a joint whose τ has no effect (a
     vertical first axis) is fixed by the rank analysis. Results: ``res.compliance`` /
     ``res.compliance_std`` (n,), 0 / NaN for joints not estimated; ``fix`` accepts ``c<i>``.
@@ -437,6 +438,19 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
                                                   else REFINE_LENGTH_STD) for nm in added)
             if sol2.status > 0 and sol2.cost <= sol.cost and ok:
                 sol, full, free_idx, ident = sol2, full2, idx2, again
+    if comp is not None:
+        # the torques of the identified geometry (what every consumer of the model computes):
+        # one more solve with them, so the fit and its predictions agree
+        from cobot_calib.kinematics.gravity import gravity_torques
+        for _ in range(TORQUE_UPDATES):
+            xm_sol = prob.split(full)[0]
+            tau = gravity_torques(start.with_parameter_vector(xm_sol[: prob.Pm]), meas.q, compliance)[:, comp[0]]
+            if np.abs(tau - prob.tau).max() <= 1e-9 * max(np.abs(prob.tau).max(), 1.0):
+                break
+            prob.tau = tau
+            prob._cache = (None, None, None)
+            sol, full, free_idx = solve(ident.kept, full)
+            nfev += int(sol.nfev)
     # the data's noise, from the least-squares solution: residual variance and the inflation for
     # correlated residuals (they carry less information)
     dof = max(n_rows - len(free_idx), 1)
@@ -504,6 +518,7 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     return out
 
 
+TORQUE_UPDATES = 3            # re-solves with the identified geometry's gravity torques (each gains ~×20)
 EVIDENCE_ITERATIONS = 60      # evidence updates at most (they converge in 5–30 on real and simulated data)
 EVIDENCE_RTOL = 1e-3          # stop when no group's 1σ changes by more than this fraction
 
