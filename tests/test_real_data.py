@@ -279,7 +279,7 @@ def test_tiago_cv_model_is_trusted_and_below_figaroh(real):
     """The scored TIAGo model (select: cv, compliance: true): the 5-fold CV on the training file
     picks the full geometry with compliance and the evidence's prior; the model is trusted (its
     large arm_5 zero is a note, not a slide) and its BL RMSE without re-registration is below
-    FIGAROH full_params' 3.07 / 2.83 / 2.44 mm (measured 2.94 / 2.71 / 2.39)."""
+    FIGAROH full_params' 3.07 / 2.83 / 2.44 mm (measured 2.92 / 2.69 / 2.37)."""
     src = yaml.safe_load((real["root"] / "reports/tiago/tiago_cv/model.yaml").read_text())["source"]
     assert src["selection"]["best"] == "full geometry + compliance, prior from the evidence"
     assert src["prior"]["from"] == "evidence" and src["trusted"], src["warnings"]
