@@ -134,10 +134,10 @@ def test_check_suggests_select_cv_for_a_small_dataset(monkeypatch, tmp_path):
 
     panda = load_model("panda")
     n = {"rows": 40}
-    monkeypatch.setattr(C, "load_session", lambda catalog, s: SimpleNamespace(robot="panda"))
+    monkeypatch.setattr(C, "load_session", lambda catalog, s: SimpleNamespace(robot="panda", kind="static"))
     monkeypatch.setattr(C, "session_model", lambda spec: panda)
     monkeypatch.setattr(C, "read_samples", lambda catalog, s, spec, model: SimpleNamespace(
-        q=panda.random_configurations(n["rows"], rng=0)))
+        q=panda.random_configurations(n["rows"], rng=0), time=None))
     monkeypatch.setattr(C, "coverage_section", lambda *a, **k: [])
     for select, rows, expect in ((None, 40, True), ("cv", 40, False), (None, 5000, False)):
         n["rows"] = rows
@@ -176,10 +176,10 @@ def test_check_suggests_the_evidence_prior_for_one_socket_pair(monkeypatch, tmp_
     from cobot_calib.report import check as C
 
     panda = load_model("panda")
-    monkeypatch.setattr(C, "load_session", lambda catalog, s: SimpleNamespace(robot="panda", point=s[:2]))
+    monkeypatch.setattr(C, "load_session", lambda catalog, s: SimpleNamespace(robot="panda", point=s[:2], kind="sphere"))
     monkeypatch.setattr(C, "session_model", lambda spec: panda)
     monkeypatch.setattr(C, "read_samples", lambda catalog, s, spec, model: SimpleNamespace(
-        q=panda.random_configurations(30, rng=0)))
+        q=panda.random_configurations(30, rng=0), time=np.arange(30) * 0.01))
     monkeypatch.setattr(C, "coverage_section", lambda *a, **k: [])
     for sessions, prior, evidence, cv in ((["h0", "h1"], None, True, False), (["h0", "h1"], "evidence", False, False),
                                           (["h0", "h1", "h2"], None, False, True)):
@@ -187,3 +187,21 @@ def test_check_suggests_the_evidence_prior_for_one_socket_pair(monkeypatch, tmp_
         _, warns = C.check_dataset(None, cfg, "T", tmp_path)
         assert any("`prior: evidence`" in w and "socket" in w for w in warns) == evidence, (sessions, prior, warns)
         assert any("select: cv" in w for w in warns) == cv, (sessions, prior, warns)
+
+
+def test_check_counts_the_static_windows_of_a_joint_log():
+    """For random / grid motions the observations are the static windows of the joint log, not
+    its samples: 6000 samples with three 1-s stops are a small data set of 3."""
+    from types import SimpleNamespace
+
+    from cobot_calib.report.check import observations
+
+    t = np.arange(6000) * 0.005                                        # 30 s at 200 Hz
+    q = np.tile(np.sin(t)[:, None], (1, 7))
+    for start in (5.0, 15.0, 25.0):                                     # hold still for 1 s
+        m = (t >= start) & (t < start + 1.0)
+        q[m] = q[np.flatnonzero(m)[0]]
+    log = SimpleNamespace(q=q, time=t)
+    assert observations(SimpleNamespace(kind="random"), log) == 3
+    assert observations(SimpleNamespace(kind="sphere"), log) == 6000
+    assert observations(SimpleNamespace(kind="static"), SimpleNamespace(q=q[:37], time=None)) == 37

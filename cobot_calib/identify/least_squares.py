@@ -166,13 +166,14 @@ class _Problem:
         """Gaussian prior rows ``(x − x_start) · s/σ_prior`` for every parameter with a finite
         ``sigma`` (MAP, METHOD.md §5 "a prior"); ``s``: the point rows' standard deviation (they
         are ``r/point_sigma``), so that data and prior are weighed by their own variances; the
-        known-distance rows become ``(L − D) · s/distance_sigma`` for the same reason."""
+        known-distance rows become ``(L − D) · max(s, 1)/distance_sigma``."""
         sigma = np.asarray(sigma, float)
         self.prior_idx = np.flatnonzero(np.isfinite(sigma))
         self.prior_w = s / sigma[self.prior_idx]
-        # a known distance keeps its own stated 1σ: its rows are scaled like the prior's, so
-        # that the point noise s estimated from the data does not loosen it
-        self.wd = s / self.distance_sigma
+        # a known distance is never looser than its stated 1σ: when the points are noisier than
+        # point_sigma (s > 1) its rows are scaled like the prior's, so that the estimated noise
+        # does not loosen it; cleaner points keep its weight relative to them (as without a prior)
+        self.wd = max(s, 1.0) / self.distance_sigma
         self._cache = (None, None, None)
 
     @property

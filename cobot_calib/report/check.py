@@ -143,19 +143,32 @@ def clock_doubts(res, t_mocap: np.ndarray, t_robot: np.ndarray) -> list[str]:
     return out
 
 
-#: below this many samples (static postures) a dataset is small: ``pipeline check`` suggests ``select: cv``
+#: below this many observations (static postures or windows) a dataset is small: ``pipeline check``
+#: suggests ``select: cv``
 SMALL_DATASET_SAMPLES = 200
+
+
+def observations(spec, samples) -> int:
+    """What a session contributes to an identification: one posture per row of a static table,
+    one static window of the joint log for random / grid motions (as the segment stage finds
+    them, :func:`cobot_calib.stages.clean.static_windows`), one sample otherwise (sphere)."""
+    if spec.kind in ("random", "grid") and samples.time is not None and len(samples.q) > 1:
+        from cobot_calib.stages.clean import static_windows
+        return len(static_windows(np.asarray(samples.time, float), np.asarray(samples.q, float)))
+    return len(samples.q)
 
 
 def check_dataset(catalog, cfg, name: str, out_dir: Path) -> tuple[list[str], list[str]]:
     """Pooled joint coverage of a dataset's sessions against the measured threshold."""
     spec = cfg.datasets[name]
-    qs, model, points = [], None, set()
+    qs, model, points, n_obs = [], None, set(), 0
     for s in spec.sessions:
         ss = load_session(catalog, s)
         model = session_model(ss)
         points.add(getattr(ss, "point", None) or s)
-        qs.append(read_samples(catalog, s, ss, model).q)
+        samples = read_samples(catalog, s, ss, model)
+        qs.append(samples.q)
+        n_obs += observations(ss, samples)
     q = np.vstack(qs)
     warns: list[str] = []
     thr, why = COVERAGE_THRESHOLD, COVERAGE_THRESHOLD_SOURCE
@@ -166,14 +179,15 @@ def check_dataset(catalog, cfg, name: str, out_dir: Path) -> tuple[list[str], li
         warns.append("with this coverage the fit may follow the noise: record more motion, or give the dataset "
                      "a prior around nominal (`prior: evidence` lets these data choose its strength, or "
                      "`prior: {length: <m>, angle: <rad>}`, the robot's tolerances; README, Prior)")
-    small = spec.method in ("closed_chain", "mocap") and spec.select is None and len(q) < SMALL_DATASET_SAMPLES
+    small = spec.method in ("closed_chain", "mocap") and spec.select is None and n_obs < SMALL_DATASET_SAMPLES
     if small and spec.method == "closed_chain" and len(points) <= 2:
         if spec.prior is None:
-            warns.append(f"a small data set ({len(q)} samples) on {len(points)} socket(s): folds grouped by socket "
+            warns.append(f"a small data set ({n_obs} samples) on {len(points)} socket(s): folds grouped by socket "
                          "would each lose the known distance, so cross-validation cannot choose the model — let "
                          "the data's evidence choose a prior's strength instead (`prior: evidence`; README, Prior)")
     elif small:
-        warns.append(f"a small data set ({len(q)} samples / postures, fewer than {SMALL_DATASET_SAMPLES}): how many "
+        warns.append(f"a small data set ({n_obs} postures / static windows / samples, fewer than "
+                     f"{SMALL_DATASET_SAMPLES}): how many "
                      "parameters it supports is an empirical question — let cross-validation on these training "
                      "data choose the model (`select: cv`: registration only / joint offsets / full / + joint "
                      "compliance / prior strengths; README, Model selection)")
