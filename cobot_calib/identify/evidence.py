@@ -17,9 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-#: the parameter kinds that share one prior 1σ, and that 1σ's unit
+#: the parameter kinds that share one prior 1σ (m for lengths, rad for twists and offsets)
 GROUPS = {"a": "length", "d": "length", "alpha": "twist", "theta": "offset"}
-UNITS = {"length": "m", "twist": "rad", "offset": "rad"}
 #: bounds of a group's 1σ: below SIGMA_MIN the parameters are effectively held, above SIGMA_MAX
 #: the prior is effectively flat (m or rad)
 SIGMA_MIN, SIGMA_MAX = 1e-7, 1.0

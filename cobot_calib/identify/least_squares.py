@@ -162,18 +162,22 @@ class _Problem:
         self.prior_idx = np.zeros(0, int)
         self._cache = (None, None, None)
 
-    def set_prior(self, sigma: np.ndarray, s: float) -> None:
-        """Gaussian prior rows ``(x − x_start) · s/σ_prior`` for every parameter with a finite
-        ``sigma`` (MAP, METHOD.md §5 "a prior"); ``s``: the point rows' standard deviation (they
-        are ``r/point_sigma``), so that data and prior are weighed by their own variances; the
-        known-distance rows become ``(L − D) · max(s, 1)/distance_sigma``."""
-        sigma = np.asarray(sigma, float)
-        self.prior_idx = np.flatnonzero(np.isfinite(sigma))
-        self.prior_w = s / sigma[self.prior_idx]
+    def set_prior(self, prior: dict[str, float], s: float) -> None:
+        """Gaussian prior rows ``(x − x_start) · s/σ_prior`` for every parameter named in
+        ``prior`` (name → 1σ; MAP, METHOD.md §5 "a prior"); ``s``: the point rows' standard
+        deviation (they are ``r/point_sigma``), so that data and prior are weighed by their own
+        variances; the known-distance rows become ``(L − D) · max(s, 1)/distance_sigma``."""
+        self.prior_idx = np.array([self.names.index(nm) for nm in prior], int)
+        self.prior_w = s / np.array(list(prior.values()), float)
         # a known distance is never looser than its stated 1σ: when the points are noisier than
         # point_sigma (s > 1) its rows are scaled like the prior's, so that the estimated noise
         # does not loosen it; cleaner points keep its weight relative to them (as without a prior)
         self.wd = max(s, 1.0) / self.distance_sigma
+        self._cache = (None, None, None)
+
+    def set_torques(self, tau: np.ndarray) -> None:
+        """New gravity torques ``(N, len(joints))`` of the compliant joints."""
+        self.tau = np.asarray(tau, float)
         self._cache = (None, None, None)
 
     @property
@@ -389,7 +393,10 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     if compliance is not None:
         from cobot_calib.kinematics.gravity import gravity_torques
         joints = np.arange(start.n_joints) if compliance_joints is None else np.asarray(compliance_joints, int)
-        comp = (joints, gravity_torques(start, meas.q, compliance)[:, joints])
+
+        def torques(model):
+            return gravity_torques(model, meas.q, compliance)[:, joints]
+        comp = (joints, torques(start))
     prob, full0, ident = prepare(start, meas, fix=fix, identify_base=identify_base, rtol=rtol,
                                  point_sigma=point_sigma, distance_sigma=distance_sigma,
                                  socket_init=socket_init, compliance=comp, rotation_sigma=rotation_sigma)
@@ -441,15 +448,12 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
                 sol, full, free_idx, ident = sol2, full2, idx2, again
     if comp is not None:
         # the torques of the identified geometry (what every consumer of the model computes):
-        # one more solve with them, so the fit and its predictions agree
-        from cobot_calib.kinematics.gravity import gravity_torques
+        # more solves with them, so the fit and its predictions agree
         for _ in range(TORQUE_UPDATES):
-            xm_sol = prob.split(full)[0]
-            tau = gravity_torques(start.with_parameter_vector(xm_sol[: prob.Pm]), meas.q, compliance)[:, comp[0]]
+            tau = torques(prob.model_q(prob.split(full)[0])[0])
             if np.abs(tau - prob.tau).max() <= 1e-9 * max(np.abs(prob.tau).max(), 1.0):
                 break
-            prob.tau = tau
-            prob._cache = (None, None, None)
+            prob.set_torques(tau)
             sol, full, free_idx = solve(ident.kept, full)
             nfev += int(sol.nfev)
     # the data's noise, from the least-squares solution: residual variance and the inflation for
@@ -459,15 +463,13 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     s2 = float(r @ r) / dof
     inflation = _correlation_inflation(prob.point_residual_vectors(full))
     prior_groups: dict[str, float] = {}
+    s_data = max(np.sqrt(s2 * inflation), 1e-12)      # the data rows' 1σ, against the prior's
     if prior == "evidence":
-        prior, prior_groups, sol, full, free_idx, n = _evidence_map(prob, solve, ident.kept, full,
-                                                                     max(np.sqrt(s2 * inflation), 1e-12))
+        prior, prior_groups, sol, full, free_idx, n = _evidence_map(prob, solve, ident.kept, full, s_data)
         nfev += n
     elif prior:
         # MAP from that solution, the data weighed by the noise above against the prior
-        sigma = np.full(prob.P, np.inf)
-        sigma[[names.index(nm) for nm in prior]] = list(prior.values())
-        prob.set_prior(sigma, max(np.sqrt(s2 * inflation), 1e-12))
+        prob.set_prior(prior, s_data)
         sol, full, free_idx = solve(ident.kept, full)
         nfev += int(sol.nfev)
     _, J = prob.evaluate(full)
@@ -531,39 +533,37 @@ def _evidence_map(prob: "_Problem", solve, kept: list[str], full: np.ndarray, s:
     parameter, 1σ per group, last solution, full vector, free indices, function evaluations)."""
     from cobot_calib.identify import evidence as E
 
-    names = prob.names
     with_prior = [nm for nm in kept if E.prior_group(nm)]
     if not with_prior:
         sol, full, free_idx = solve(kept, full)
         return {}, {}, sol, full, free_idx, int(sol.nfev)
     groups = np.array([E.prior_group(nm) for nm in with_prior])
-    idx = np.array([names.index(nm) for nm in with_prior])
-    cols = np.array([kept.index(nm) for nm in with_prior])
+    idx = np.array([prob.names.index(nm) for nm in with_prior], int)
+    cols = np.array([kept.index(nm) for nm in with_prior], int)
     sig = {g: E.SIGMA_START for g in dict.fromkeys(groups.tolist())}
     nfev = 0
+
+    def map_solve():
+        nonlocal nfev
+        prob.set_prior({nm: sig[g] for nm, g in zip(with_prior, groups)}, s)
+        out = solve(kept, full)
+        nfev += int(out[0].nfev)
+        return out
+
     for _ in range(EVIDENCE_ITERATIONS):
-        sigma = np.full(prob.P, np.inf)
-        per = np.array([sig[g] for g in groups])
-        sigma[idx] = per
-        prob.set_prior(sigma, s)
-        sol, full, free_idx = solve(kept, full)
-        nfev += int(sol.nfev)
+        sol, full, free_idx = map_solve()
         _, J = prob.evaluate(full)
         Jf = J[:, free_idx]
         try:
             post_var = s ** 2 * np.diag(np.linalg.inv(Jf.T @ Jf))[cols]
         except np.linalg.LinAlgError:
             break
-        new = E.update_sigmas(full[idx] - prob.x_model0[idx], post_var, per, groups)
+        new = E.update_sigmas(full[idx] - prob.x_model0[idx], post_var, [sig[g] for g in groups], groups)
         done = all(abs(np.log(new[g] / sig[g])) < EVIDENCE_RTOL for g in sig)
         sig = new
         if done:
             break
-    sigma = np.full(prob.P, np.inf)
-    sigma[idx] = [sig[g] for g in groups]
-    prob.set_prior(sigma, s)
-    sol, full, free_idx = solve(kept, full)
-    nfev += int(sol.nfev)
+    sol, full, free_idx = map_solve()
     return ({nm: float(sig[g]) for nm, g in zip(with_prior, groups)}, dict(sig), sol, full, free_idx, nfev)
 
 
