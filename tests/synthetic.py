@@ -48,3 +48,13 @@ def socket_configurations(model, centre, n, seed, iters=25):
         ok = (np.linalg.norm(tool_points(model, q) - centre, axis=1) < 1e-10) & model.within_limits(q)
         out.append(q[ok])
     return np.vstack(out)[:n]
+
+
+def weak_mocap(truth, n=60, spread=0.15, sigma=3e-4, seed=4):
+    """Few mocap samples of ``truth`` (a Panda) in a small joint-space neighbourhood: weakly
+    informative data (``Measurements`` with one noisy tool point)."""
+    from cobot_calib.identify.least_squares import Measurements
+    rng = np.random.default_rng(seed)
+    q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])
+    q = q0 + rng.normal(0, spread, (n, 7))
+    return Measurements(q, points=tool_points(truth, q)[:, None] + rng.normal(0, sigma, (n, 1, 3)))

@@ -11,7 +11,7 @@ from cobot_calib.identify import evidence as E
 from cobot_calib.identify.least_squares import Measurements, identify
 from cobot_calib.io.models import load_model
 from cobot_calib.kinematics import tool_points
-from synthetic import perturbed
+from synthetic import perturbed, weak_mocap
 
 NOMINAL = load_model("panda").with_tool_points([[0.0, 0.0, 0.15]])
 
@@ -84,13 +84,6 @@ def test_update_bounds_and_groups():
     assert out["length"] == pytest.approx(5e-3 / np.sqrt(2))
 
 
-def _weak_mocap(truth, n=60, spread=0.15, sigma=3e-4, seed=4):
-    rng = np.random.default_rng(seed)
-    q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])
-    q = q0 + rng.normal(0, spread, (n, 7))
-    return Measurements(q, points=tool_points(truth, q)[:, None] + rng.normal(0, sigma, (n, 1, 3)))
-
-
 def _workspace_error(model, true):
     q = NOMINAL.random_configurations(3000, rng=99)
     return float(np.linalg.norm(tool_points(model, q) - tool_points(true, q), axis=1).mean())
@@ -102,7 +95,7 @@ def test_evidence_prior_helps_weak_data():
     free_e, ev_e = [], []
     for seed in (31, 32, 33):
         truth = perturbed(NOMINAL, seed=seed)
-        weak = _weak_mocap(truth, seed=seed)
+        weak = weak_mocap(truth, seed=seed)
         free = identify(NOMINAL, weak, point_sigma=3e-4)
         ev = identify(NOMINAL, weak, point_sigma=3e-4, prior="evidence")
         assert ev.free == free.free and set(ev.prior_groups) == {"length", "twist", "offset"}

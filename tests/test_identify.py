@@ -11,7 +11,7 @@ from cobot_calib.identify.validation import closed_chain_errors, error_stats, jo
 from cobot_calib.kinematics import tool_points
 from cobot_calib.io.models import load_model
 from scipy.spatial.transform import Rotation
-from synthetic import perturbed, socket_configurations
+from synthetic import perturbed, socket_configurations, weak_mocap
 
 NOMINAL = load_model("panda").with_tool_points([[0.0, 0.0, 0.15]])
 SOCKETS = np.array([[0.5, 0.0, 0.3], [0.5, 0.3, 0.3], [0.4, -0.3, 0.5]])
@@ -239,14 +239,6 @@ def test_a_fixed_true_length_gives_the_true_scale(truth, sphere_data):
 
 
 # ------------------------------------------------------------------ prior (MAP)
-def _weak_mocap(truth, n=60, spread=0.15, sigma=3e-4, seed=4):
-    """Few mocap samples in a small joint-space neighbourhood: weakly informative data."""
-    rng = np.random.default_rng(seed)
-    q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])
-    q = q0 + rng.normal(0, spread, (n, 7))
-    return Measurements(q, points=tool_points(truth, q)[:, None] + rng.normal(0, sigma, (n, 1, 3)))
-
-
 def test_prior_limits_and_noise_free_data():
     """Noise-free data: the prior changes nothing (the data's own variance is ~0). A vague
     prior equals no prior; a tight prior keeps every parameter at its start value."""
@@ -256,7 +248,7 @@ def test_prior_limits_and_noise_free_data():
     exact = Measurements(q, points=tool_points(truth, q)[:, None])
     r = identify(NOMINAL, exact, prior=prior_sigmas(NOMINAL, 5e-4, np.radians(0.05), tool=5e-4))
     assert workspace_error(r.model, truth).max() < 1e-6
-    weak = _weak_mocap(truth)
+    weak = weak_mocap(truth)
     free = identify(NOMINAL, weak, point_sigma=3e-4)
     vague = identify(NOMINAL, weak, point_sigma=3e-4, prior=prior_sigmas(NOMINAL, 10.0, 10.0, tool=10.0))
     assert np.allclose(vague.model.parameter_vector(), free.model.parameter_vector(), atol=1e-7)
@@ -274,7 +266,7 @@ def test_prior_helps_weak_data_and_reports_posterior_sigma():
     errs = []
     for seed in (31, 32, 33):
         truth = perturbed(NOMINAL, seed=seed)
-        weak = _weak_mocap(truth, seed=seed)
+        weak = weak_mocap(truth, seed=seed)
         prior = prior_sigmas(NOMINAL, 5e-4, np.radians(0.05), tool=5e-4)
         free = identify(NOMINAL, weak, point_sigma=3e-4)
         map_ = identify(NOMINAL, weak, point_sigma=3e-4, prior=prior)

@@ -522,30 +522,36 @@ def _mukca_q(ext: Path, folder: str, placement: str):
     return np.vstack(q), np.repeat([0, 1], [len(q[0]), len(q[1])])
 
 
+def _mukca_unit(ext: Path, configs: Path, folder: str):
+    """(nominal model, its Panda inertials, placements, placement → (q, socket)) of a folder."""
+    from cobot_calib.io.models import load_model
+    nominal = load_model(configs / "panda_mukca.yaml")
+    pls = mukca_placements(ext.resolve())[folder]
+    return nominal, panda_inertials(nominal), pls, {pl: _mukca_q(ext, folder, pl) for pl in pls}
+
+
+def _mukca_score(model, q, s) -> tuple[float, float]:
+    """RMS spread about each socket's predicted centre and |predicted hole distance − 50 mm|,
+    mm (the model's compliance is applied by the validation functions)."""
+    from cobot_calib.identify.validation import closed_chain_errors, predicted_points, socket_centres
+    c = socket_centres(predicted_points(model, q)[:, 0], s)
+    return (float(np.sqrt(np.mean(closed_chain_errors(model, q, s) ** 2)) * 1e3),
+            abs(float(np.linalg.norm(c[0] - c[1])) - HOLE_DISTANCE) * 1e3)
+
+
 def mukca_compliance(ext: Path, configs: Path, folder: str) -> dict:
     """Per single-placement model of ``folder`` (as the pipeline's datasets, plain gauge), rigid
     and with joint compliance: the median over the folder's other placements of the RMS spread
     and |Δd| (mm), then the typical (median) and the worst model — ``mukca_heldout``'s numbers."""
     from cobot_calib.identify.least_squares import Measurements, identify
-    from cobot_calib.identify.validation import closed_chain_errors, predicted_points, socket_centres
-    from cobot_calib.io.models import load_model
-    nominal = load_model(configs / "panda_mukca.yaml")
-    inert = panda_inertials(nominal)
-    pls = mukca_placements(ext.resolve())[folder]
-    data = {pl: _mukca_q(ext, folder, pl) for pl in pls}
-
-    def score(res, q, s):       # res.model carries its compliance: the validation functions apply it
-        c = socket_centres(predicted_points(res.model, q)[:, 0], s)
-        return (float(np.sqrt(np.mean(closed_chain_errors(res.model, q, s) ** 2)) * 1e3),
-                abs(float(np.linalg.norm(c[0] - c[1])) - HOLE_DISTANCE) * 1e3)
-
+    nominal, inert, pls, data = _mukca_unit(ext, configs, folder)
     out = {}
     for variant, kw in (("rigid", {}), ("compliance", {"compliance": inert}),
                         ("compliance + evidence", {"compliance": inert, "prior": "evidence"})):
         per = {}
         for pl, (q, s) in data.items():
             res = identify(nominal, Measurements(q, socket=s, distances=((0, 1, HOLE_DISTANCE),)), **kw)
-            held = [score(res, *data[o]) for o in pls if o != pl]
+            held = [_mukca_score(res.model, *data[o]) for o in pls if o != pl]
             per[dataset_name(folder, pl)] = {
                 "spread_rms_mm": float(np.median([h[0] for h in held])), "dd_mm": float(np.median([h[1] for h in held])),
                 "trusted": res.trusted,
@@ -562,21 +568,13 @@ def mukca_floor(ext: Path, configs: Path, folder: str) -> dict:
     configs), scored in-sample on each placement — median and worst RMS spread and |Δd| (mm).
     A held-out target below this floor is out of reach of any model of this class."""
     from cobot_calib.identify.least_squares import Measurements, identify
-    from cobot_calib.identify.validation import closed_chain_errors, predicted_points, socket_centres
-    from cobot_calib.io.models import load_model
-    nominal = load_model(configs / "panda_mukca.yaml")
-    pls = mukca_placements(ext.resolve())[folder]
-    data = [_mukca_q(ext, folder, pl) for pl in pls]
+    nominal, inert, pls, by_pl = _mukca_unit(ext, configs, folder)
+    data = [by_pl[pl] for pl in pls]
     q = np.vstack([d[0] for d in data])
     socket = np.concatenate([d[1] + 2 * i for i, d in enumerate(data)])
     dist = tuple((2 * i, 2 * i + 1, HOLE_DISTANCE) for i in range(len(pls)))
-    res = identify(nominal, Measurements(q, socket=socket, distances=dist),
-                   compliance=panda_inertials(nominal), prior="evidence")
-    sp, dd = [], []
-    for qq, s in data:
-        c = socket_centres(predicted_points(res.model, qq)[:, 0], s)
-        sp.append(float(np.sqrt(np.mean(closed_chain_errors(res.model, qq, s) ** 2)) * 1e3))
-        dd.append(abs(float(np.linalg.norm(c[0] - c[1])) - HOLE_DISTANCE) * 1e3)
+    res = identify(nominal, Measurements(q, socket=socket, distances=dist), compliance=inert, prior="evidence")
+    sp, dd = (list(v) for v in zip(*(_mukca_score(res.model, qq, s) for qq, s in data)))
     return {"placements": len(pls), "spread_rms_mm": float(np.median(sp)), "dd_mm": float(np.median(dd)),
             "worst_spread_rms_mm": float(max(sp)), "worst_dd_mm": float(max(dd)), "per_placement_spread_mm": sp}
 
@@ -611,11 +609,7 @@ def mukca_residuals(ext: Path, configs: Path, folder: str) -> dict:
     over the pairs, mm (and each group's share of the samples)."""
     from cobot_calib.identify.least_squares import Measurements, identify
     from cobot_calib.identify.validation import predicted_points, socket_centres
-    from cobot_calib.io.models import load_model
-    nominal = load_model(configs / "panda_mukca.yaml")
-    inert = panda_inertials(nominal)
-    pls = mukca_placements(ext.resolve())[folder]
-    data = {pl: _mukca_q(ext, folder, pl) for pl in pls}
+    nominal, inert, pls, data = _mukca_unit(ext, configs, folder)
     shares, groups = [], {}
     chance = []
     for pl, (q, s) in data.items():
