@@ -236,3 +236,36 @@ def test_evidence_prior_is_used_and_reported(project):
     assert "1σ chosen by the evidence of the training data" in report
     assert f"{prior['length'] * 1e3:.3g} mm on the DH lengths" in report
     assert meta["source"]["trusted"] and meta["source"]["rms_mm"] < 1e-3       # noise-free data stay exact
+
+
+def test_validation_counts_postures_beyond_the_training_range(project):
+    """Each model records its training configurations' joint range (model.yaml
+    ``source.joint_range``), and validation counts the samples beyond it: none on the model's own
+    sessions; on another socket the share an independent count from the raw joint logs gives;
+    nothing for the nominal (it has no training range)."""
+    import pandas as pd
+    assert run(project, scheduler="sync") == 0
+    src = yaml.safe_load((project / "reports/P2ev/model.yaml").read_text())["source"]
+    q_train = np.loadtxt(project / "raw/sph_P2_r1/joints.csv", delimiter=",", skiprows=1)[:, 1:]
+    assert np.allclose(src["joint_range"]["min"], q_train.min(axis=0), atol=1e-9)
+    assert np.allclose(src["joint_range"]["max"], q_train.max(axis=0), atol=1e-9)
+    stats = pd.read_parquet(project / "processed/results/summary.parquet").set_index(["dataset", "model", "validation"])
+    own = stats.loc[("Pall", "pooled", "Pall")]
+    assert own.outside_share == 0 and own.rms_inside == pytest.approx(own.rms) and np.isnan(own.rms_outside)
+    q_val = np.loadtxt(project / "raw/sph_P2_r2/joints.csv", delimiter=",", skiprows=1)[:, 1:]
+    beyond = ((q_val < q_train.min(axis=0) - 0.05) | (q_val > q_train.max(axis=0) + 0.05)).any(axis=1)
+    row = stats.loc[("P2ev", "pooled", "sph_P2_r2")]
+    assert row.outside_share == pytest.approx(beyond.mean())
+    p1 = stats.loc[("P2ev", "pooled", "P1")]
+    assert p1.outside_share > row.outside_share          # another socket: further from the training postures
+    assert np.isnan(stats.loc[("nominal", "nominal", "P1")].outside_share)
+    errors = pd.read_parquet(project / "processed/results/nominal_errors.parquet")
+    assert errors.outside_joints.isna().all()
+    assert "beyond training range" in (project / "reports/P2ev/report.md").read_text()
+    # pipeline evaluate says the same of a model.yaml
+    out = subprocess.run([sys.executable, "-m", "cobot_calib", "evaluate", "--model", str(project / "reports/P2ev/model.yaml"),
+                          "--on", "sph_P2_r2", "--config", str(project / "pipeline.yaml"), "--raw", str(project / "raw"),
+                          "--processed", str(project / "processed")], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    line = next(ln for ln in out.stdout.splitlines() if ln.startswith("sph_P2_r2"))
+    assert "beyond training range" in out.stdout and f"{beyond.mean() * 100:5.0f} %" in line

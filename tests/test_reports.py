@@ -166,14 +166,28 @@ def test_dataset_report_tables_are_the_results(run):
         for t in (t for t in tables if t["heading"].startswith("Validation on")):
             entry = t["heading"].split("`")[1]
             nom = val[(val.dataset == "nominal") & (val.validation == entry)]["mean"].iloc[0]
-            for d, model, n, mean, sd, mx, factor, *rot in t["rows"]:
+            cols = t["header"]
+            for row in t["rows"]:
+                d, model, n, mean, sd, mx, factor = row[:7]
+                cell_of = dict(zip(cols, row))
                 r = val[(val.dataset == d) & (val.model == model) & (val.validation == entry)].iloc[0]
                 assert int(n) == r["n"]
                 for cell, col in ((mean, "mean"), (sd, "std"), (mx, "max")):
                     assert close(cell, r[col] * MM, 3), (ds, entry, model, col)
                 assert close(factor, nom / r["mean"], 2)
-                for cell, col in zip(rot, ("rot_mean", "rot_max")):      # e_R [4.4], deg, where measured
-                    assert cell == "—" if not np.isfinite(r[col]) else close(cell, np.degrees(r[col]), 3)
+                for head, col in (("e_R mean", "rot_mean"), ("e_R max", "rot_max")):   # e_R [4.4], deg, where measured
+                    if head in cell_of:
+                        cell = cell_of[head]
+                        assert cell == "—" if not np.isfinite(r[col]) else close(cell, np.degrees(r[col]), 3)
+                # every identified model records its training range; the nominal has none
+                assert "beyond training range" in cols
+                share = cell_of["beyond training range"]
+                if d == "nominal":
+                    assert share == "—" and not np.isfinite(r["outside_share"])
+                else:
+                    assert share == f"{r['outside_share'] * 100:.0f} %"
+                    inside, outside = cell_of["RMS inside / outside"].split(" / ")
+                    assert close(inside, r["rms_inside"] * MM, 3) and close(outside, r["rms_outside"] * MM, 3)
 
 
 def test_repetition_deltas_and_identifiability(run):

@@ -21,7 +21,8 @@ from cobot_calib.kinematics.gravity import effective_joints
 from cobot_calib.kinematics.model import RobotModel
 
 __all__ = ["predicted_points", "mocap_errors", "scored_model", "scored_sphere_model", "orientation_errors", "closed_chain_errors", "socket_centres",
-           "distance_errors", "error_stats", "repetition_stats", "joint_coverage"]
+           "distance_errors", "error_stats", "repetition_stats", "joint_coverage", "training_range", "joints_outside",
+           "inside_outside_stats", "RANGE_MARGIN"]
 
 
 def predicted_points(model: RobotModel, q: np.ndarray) -> np.ndarray:
@@ -158,3 +159,43 @@ def joint_coverage(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray, bins: in
         hist[j] = 100.0 * h / max(len(q), 1)
         frac[j] = np.count_nonzero(h) / bins
     return frac, hist
+
+
+# A validation posture is "inside" the calibration's training range when every joint lies within
+# the range of the training configurations widened by this margin (rad; m for a prismatic joint);
+# beyond it, the model's prediction is an extrapolation (FIGAROH's held-out protocol groups its
+# postures the same way).
+RANGE_MARGIN = {"revolute": 0.05, "prismatic": 0.005}
+
+
+def training_range(q: np.ndarray) -> np.ndarray:
+    """``(n, 2)`` per joint the lowest and highest position of the training configurations
+    ``q`` ``(N, n)`` (finite rows only): the domain the calibration saw (METHOD.md §6)."""
+    q = np.asarray(q, float)
+    q = q[np.isfinite(q).all(axis=1)]
+    if not len(q):
+        raise ValueError("training_range: no finite configuration")
+    return np.column_stack([q.min(axis=0), q.max(axis=0)])
+
+
+def joints_outside(q: np.ndarray, joint_range: np.ndarray, prismatic: np.ndarray | None = None) -> np.ndarray:
+    """``(N,)`` per configuration of ``q`` ``(N, n)``, how many joints lie beyond ``joint_range``
+    (:func:`training_range`) by more than :data:`RANGE_MARGIN` — 0: the posture is inside the
+    calibration's training range, > 0: its prediction extrapolates."""
+    q = np.asarray(q, float)
+    lo, hi = np.asarray(joint_range, float).T
+    pr = np.zeros(q.shape[1], bool) if prismatic is None else np.asarray(prismatic, bool)
+    margin = np.where(pr, RANGE_MARGIN["prismatic"], RANGE_MARGIN["revolute"])
+    return np.count_nonzero((q < lo - margin) | (q > hi + margin), axis=1)
+
+
+def inside_outside_stats(errors: np.ndarray, outside: np.ndarray) -> dict[str, float]:
+    """The share of samples outside the training range and the RMS error inside and outside it
+    (m; NaN for an empty group): ``errors`` and ``outside`` (:func:`joints_outside`) per sample."""
+    e = np.asarray(errors, float).ravel()
+    out = np.asarray(outside).ravel() > 0
+    ok = np.isfinite(e)
+    e, out = e[ok], out[ok]
+    rms = (lambda v: float(np.sqrt(np.mean(v ** 2))) if len(v) else float("nan"))
+    return {"outside_share": float(out.mean()) if len(e) else float("nan"),
+            "rms_inside": rms(e[~out]), "rms_outside": rms(e[out])}

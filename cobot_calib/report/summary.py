@@ -14,12 +14,13 @@ import time
 import numpy as np
 import pandas as pd
 
-from cobot_calib.identify.validation import repetition_stats
+from cobot_calib.identify.validation import RANGE_MARGIN, repetition_stats
 from cobot_calib.identify.uncertainty import expected_improvement
 from cobot_calib.io.files import atomic_write_text
 from cobot_calib.io.parquet import hash_sources, read_parquet, write_parquet
 from cobot_calib.report import plots as P
 from cobot_calib.report.markdown import table as md_table
+from cobot_calib.tasks.validate import STATS_COLUMNS, STATS_UNITS
 
 MM = 1e3
 MAX_PAIRS = 25            # strongly correlated pairs listed in a report
@@ -63,6 +64,19 @@ def validation_rows(stats: pd.DataFrame) -> list[str]:
 
 
 ROT_HEADERS = ["e_R mean", "e_R max"]
+RANGE_HEADERS = ["beyond training range", "RMS inside / outside"]
+
+
+def _has_range(g: pd.DataFrame) -> bool:
+    """Whether a validation set's rows say how many samples lie beyond the models' training ranges."""
+    return "outside_share" in g and bool(np.isfinite(pd.to_numeric(g["outside_share"], errors="coerce")).any())
+
+
+def _range_cells(r) -> list[str]:
+    share = pd.to_numeric(pd.Series([r.get("outside_share")]), errors="coerce").iloc[0]
+    if not np.isfinite(share):
+        return ["—", "—"]
+    return [f"{share * 100:.0f} %", f"{_fmt(r['rms_inside'] * MM)} / {_fmt(r['rms_outside'] * MM)}"]
 
 
 def _has_orientation(g: pd.DataFrame) -> bool:
@@ -494,16 +508,23 @@ def report_validation(ds: str, stats: pd.DataFrame, distances: pd.DataFrame | No
     distances, the distance between each model's socket centres against the known one."""
     lines = []
     sub = stats[stats.dataset.isin([ds, "nominal"])]
+    if _has_range(sub):
+        lines += ["", "*Beyond training range*: the share of samples with a joint outside the range of the "
+                  f"model's training configurations (± {RANGE_MARGIN['revolute']:g} rad, "
+                  f"{RANGE_MARGIN['prismatic'] * MM:g} mm prismatic), and the RMS error of the samples inside / "
+                  "outside it, mm. Errors outside measure extrapolation: to lower them, record postures that "
+                  "cover those joint ranges."]
     for entry, g in sub.groupby("validation", sort=False):
         nom = g[g.dataset == "nominal"]["mean"]
         ref = float(nom.iloc[0]) if len(nom) else np.nan
         rot = _has_orientation(g)
         lines += ["", f"### Validation on `{entry}` (position error, mm{'; orientation error e_R, deg' if rot else ''})", ""]
+        ranged = _has_range(g)
         rows = [[r["dataset"], r["model"], r["n"], _fmt(r["mean"] * MM), _fmt(r["std"] * MM), _fmt(r["max"] * MM),
                  f"×{ref / r['mean']:.2f}" if np.isfinite(ref) and r["mean"] > 0 else "—"]
-                + (_rot_cells(r) if rot else []) for _, r in g.iterrows()]
+                + (_rot_cells(r) if rot else []) + (_range_cells(r) if ranged else []) for _, r in g.iterrows()]
         lines += md_table(["dataset", "model", "samples", "mean", "std", "max", "nominal / model"]
-                          + (ROT_HEADERS if rot else []), rows)
+                          + (ROT_HEADERS if rot else []) + (RANGE_HEADERS if ranged else []), rows)
         d = distances[(distances.validation == entry) & distances.dataset.isin([ds, "nominal"])] \
             if distances is not None and not distances.empty else ()
         if len(d):
@@ -694,9 +715,6 @@ def dataset_figures(ctx, ds: str, models: list[dict], nominal_entry: dict | None
 
 
 # --------------------------------------------------------------------------- the DAG task
-STATS_COLUMNS = ["dataset", "model", "validation", "n", "mean", "std", "max", "rms", "rot_mean", "rot_max", "rot_rms"]
-
-
 def write_reports(run, task, *records):
     """The report task: summary.md, every dataset's report.md and figures, the summary table."""
     from cobot_calib.tasks.scope import ReportEnv, Scope
@@ -717,8 +735,7 @@ def write_reports(run, task, *records):
     # figures only for what changed: a figure whose data and code are those it was drawn from is kept
     with P.Renderer(state=cat.manifest_dir() / "state" / "figures.json", reuse=not getattr(run, "force", False)) as renderer:
         if not stats.empty:
-            write_parquet(stats, cat.results_file("summary"), units={"mean": "m", "std": "m", "max": "m", "rms": "m",
-                                                                     "rot_mean": "rad", "rot_max": "rad", "rot_rms": "rad"},
+            write_parquet(stats, cat.results_file("summary"), units=STATS_UNITS,
                           sources=hash_sources([cat.results_file(f"{p['dataset']}_validation") for p in ok],
                                                cat.processed))     # the tables these rows come from
         atomic_write_text(cat.summary_file(), summary_markdown(ctx, models, stats, failed, unavailable))

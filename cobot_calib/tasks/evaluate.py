@@ -6,14 +6,15 @@ from __future__ import annotations
 from cobot_calib.catalog import Catalog
 from cobot_calib.config import PipelineFile, load_yaml
 from cobot_calib.errors import InputError
-from cobot_calib.identify.validation import error_stats
 from cobot_calib.io.models import load_model
 from cobot_calib.tasks.records import ModelRecord
 from cobot_calib.tasks.validate import evaluate_on_session
 
 
 def evaluate(model_path, on: str, config=None, raw=None, processed=None, verbose=False) -> list[dict]:
-    """Per-session error statistics (m) of the model at ``model_path`` on ``on``."""
+    """Per-session error statistics (m) of the model at ``model_path`` on ``on`` (with
+    ``outside_share``, ``rms_inside``, ``rms_outside`` for a model that records its training
+    range: an identified ``model.yaml``)."""
     from cobot_calib.dag import graph
     from cobot_calib.dag.runner import Context, run_graph
 
@@ -33,4 +34,4 @@ def evaluate(model_path, on: str, config=None, raw=None, processed=None, verbose
         raise InputError(f"could not prepare the recording: {failed[0]['key']}: {failed[0]['error']}")
     model = load_model(model_path)
     record = ModelRecord.from_model_file(cat.robot_config(model_path))
-    return [{"session": s, **error_stats(evaluate_on_session(cat, model, s, record))} for s in sessions]
+    return [{"session": s, **evaluate_on_session(cat, model, s, record)} for s in sessions]

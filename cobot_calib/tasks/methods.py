@@ -24,6 +24,7 @@ from cobot_calib.identify.least_squares import Measurements, fit_nominal_mean, i
 from cobot_calib.identify.pso import identify_pso
 from cobot_calib.identify.sampling import spread_samples
 from cobot_calib.identify.selection import cross_validate
+from cobot_calib.identify.validation import training_range
 from cobot_calib.kinematics.gravity import inertials_of
 from cobot_calib.kinematics.model import RobotModel
 from cobot_calib.tasks import data as D
@@ -290,7 +291,7 @@ def fit_least_squares(catalog, name: str, spec, root=None) -> list[Fitted]:
             compliance=None if res.compliance is None else [float(v) for v in res.compliance],
             compliance_std=None if res.compliance_std is None else
             [None if not np.isfinite(v) else float(v) for v in res.compliance_std],
-            selection=selection if label == "pooled" else None)
+            selection=selection if label == "pooled" else None, joint_range=_joint_range(used.q))
         std = dict(res.std)
         if res.compliance_std is not None:
             std.update({f"c{i + 1}": (float(v) if np.isfinite(v) else None) for i, v in enumerate(res.compliance_std)})
@@ -306,10 +307,23 @@ def fit_least_squares(catalog, name: str, spec, root=None) -> list[Fitted]:
                                                 if np.isfinite(res.compliance_std[j])],
                                      "units": "rad/N·m (m/N prismatic); q_eff = q + c·τ(q)"}}
                      if res.compliance is not None else {}),
-                  **({"selection": {k: v for k, v in selection.items()}} if selection and label == "pooled" else {})}
+                  **({"selection": {k: v for k, v in selection.items()}} if selection and label == "pooled" else {}),
+                  "joint_range": _joint_range_yaml(record.joint_range)}
         table = parameters_frame(name, label, res.start, res.model, res.std, res.free, ident.fixed)
         out.append(Fitted(label, res.model, table, record, std, source))
     return out
+
+
+def _joint_range(q: np.ndarray) -> tuple:
+    """The training configurations' range per joint, as the model record carries it."""
+    return tuple(map(tuple, training_range(q).tolist()))
+
+
+def _joint_range_yaml(joint_range: tuple) -> dict:
+    """``model.yaml``'s ``source.joint_range``: the domain the calibration saw (validation
+    counts the postures beyond it, METHOD.md §6)."""
+    lo, hi = np.asarray(joint_range, float).T
+    return {"min": lo.tolist(), "max": hi.tolist(), "units": "rad (m prismatic)"}
 
 
 # --------------------------------------------------------------------------- geometric
@@ -345,10 +359,10 @@ def fit_geometric(catalog, name: str, spec, root=None) -> list[Fitted]:
     record = ModelRecord(label="pooled", frame="base", method="geometric", samples=n, samples_available=n,
                          rms=float(np.nanmean(diag.tool_point_rms)), trusted=trusted,
                          warnings=tuple(warn + msgs[:5]), tool_nominal=tool, align=spec.validation_align,
-                         axes=tuple(diag.rows()))
+                         axes=tuple(diag.rows()), joint_range=_joint_range(np.vstack([s.q for s in segments])))
     source = {"dataset": name, "method": "geometric", "session": session, "trusted": trusted,
               "warnings": warn, "degenerate_rows": list(diag.degenerate), "frame": "base",
-              "tool_nominal": start.tool_points.tolist()}
+              "tool_nominal": start.tool_points.tolist(), "joint_range": _joint_range_yaml(record.joint_range)}
     return [Fitted("pooled", model, parameters_frame(name, "pooled", start, model), record, None, source,
                    {f"{name}_axes": (rows, AXES_UNITS)})]
 

@@ -53,6 +53,7 @@ class ModelRecord:
     compliance: list | None = None              # (n,) joint compliances, rad/N·m (compliance: / select: cv)
     compliance_std: list | None = None          # their 1σ (None: not estimated)
     selection: dict | None = None               # select: cv — candidates, CV RMS per fold, the winner and why
+    joint_range: tuple | None = None            # (n, 2) per joint the training configurations' min, max (rad | m)
 
     # -- conversions ---------------------------------------------------------------------
     @classmethod
@@ -69,7 +70,7 @@ class ModelRecord:
                 v = tuple(v)
             elif k in ("correlation", "axes") and v is not None:
                 v = tuple(map(tuple, v)) if k == "correlation" else tuple(v)
-            elif k in ("sockets", "tool_nominal") and v is not None:
+            elif k in ("sockets", "tool_nominal", "joint_range") and v is not None:
                 v = tuple(tuple(r) for r in v)
             kw[k] = v
         return cls(**kw)
@@ -96,7 +97,9 @@ class ModelRecord:
                    frame=str(src.get("frame", "base")), method=str(src.get("method", "")),
                    tool_nominal=None if src.get("tool_nominal") is None
                    else tuple(tuple(r) for r in src["tool_nominal"]),
-                   trusted=bool(src.get("trusted", True)), warnings=tuple(src.get("warnings") or ()))
+                   trusted=bool(src.get("trusted", True)), warnings=tuple(src.get("warnings") or ()),
+                   joint_range=None if not src.get("joint_range") else
+                   tuple(zip(src["joint_range"]["min"], src["joint_range"]["max"])))
 
     # -- read-only mapping access for generic formatting ----------------------------------
     def __getitem__(self, key: str):

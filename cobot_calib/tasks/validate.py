@@ -23,9 +23,13 @@ from cobot_calib.tasks.scope import Scope
 from cobot_calib.tasks.sessions import load_session, read_joints_table, read_static_table, session_model
 
 ERROR_UNITS = {"error": "m", "px": "m", "py": "m", "pz": "m", "tx": "m", "ty": "m", "tz": "m",
-               "rot_error": "rad"}
+               "rot_error": "rad", "outside_joints": "joints"}
 STATS_UNITS = {"mean": "m", "std": "m", "max": "m", "rms": "m", "rot_mean": "rad", "rot_max": "rad",
-               "rot_rms": "rad"}
+               "rot_rms": "rad", "outside_share": "1", "rms_inside": "m", "rms_outside": "m"}
+# one row per (dataset, model, validation set): error statistics [4.3, 4.4] and, for a model that
+# records its training range, the share of samples beyond it and the RMS error inside / outside
+STATS_COLUMNS = ["dataset", "model", "validation", "n", "mean", "std", "max", "rms", "rot_mean", "rot_max", "rot_rms",
+                 "outside_share", "rms_inside", "rms_outside"]
 
 
 def outputs(catalog, name: str) -> list:
@@ -141,11 +145,17 @@ def window_rotations(catalog, session: str) -> np.ndarray | None:
     return R
 
 
-def evaluate_on_session(catalog, model: RobotModel, session: str, record: ModelRecord) -> np.ndarray:
-    """Per-sample position errors (m) of ``model`` on one recorded session
-    (‖predicted − target‖ of :func:`validation_points`)."""
+def evaluate_on_session(catalog, model: RobotModel, session: str, record: ModelRecord) -> dict:
+    """The position-error statistics (m) of ``model`` on one recorded session
+    (‖predicted − target‖ of :func:`validation_points`) and, when the model records its
+    training range, the share of samples beyond it and the RMS error inside / outside."""
     g = validation_points(catalog, model, session, record.frame, record.tool_nominal, record.align)
-    return np.linalg.norm(g["predicted"] - g["target"], axis=-1).ravel()
+    e = np.linalg.norm(g["predicted"] - g["target"], axis=-1)
+    out = V.error_stats(e)
+    if record.joint_range:
+        outside = np.repeat(V.joints_outside(g["q"], record.joint_range, model.prismatic), e.shape[1])
+        out.update(V.inside_outside_stats(e.ravel(), outside))
+    return out
 
 
 def _entry_distances(catalog, scope: Scope, entry: str):
@@ -162,7 +172,7 @@ def _entry_distances(catalog, scope: Scope, entry: str):
 
 def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str], known, samples, dist_rows,
            scored):
-    errs, rot_errs, balls, points = [], [], [], []
+    errs, outs, rot_errs, balls, points = [], [], [], [], []
     for s in sessions:
         spec = load_session(catalog, s)
         model = load_model(rec.model_yaml) if rec.model_yaml else session_model(spec)
@@ -170,10 +180,14 @@ def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str]
         pred, target = g["predicted"].reshape(-1, 3), np.asarray(g["target"]).reshape(-1, 3)
         e = np.linalg.norm(pred - target, axis=-1)
         errs.append(e)
+        k = g["predicted"].shape[1]                   # tool points per configuration
+        # joints beyond the model's training range per sample (null: a model without one, the nominal)
+        outside = (pd.array(np.repeat(V.joints_outside(g["q"], rec.joint_range, model.prismatic), k), dtype="Int8")
+                   if rec.joint_range else pd.array([pd.NA] * len(e), dtype="Int8"))
+        outs.append(outside)
         sm = g["model"]
         scored.append({"dataset": name, "model": rec.label, "validation": entry, "session": s,
                        "T_world_base": sm.T_world_base.ravel().tolist(), "tool_points": sm.tool_points.ravel().tolist()})
-        k = g["predicted"].shape[1]                   # tool points per configuration
         rot = g.get("rot_error")                      # [4.4] per configuration, NaN without orientation
         rot = np.full(len(g["predicted"]), np.nan) if rot is None else rot
         rot_errs.append(rot)
@@ -182,7 +196,7 @@ def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str]
                                      "error": e,
                                      "px": pred[:, 0], "py": pred[:, 1], "pz": pred[:, 2],
                                      "tx": target[:, 0], "ty": target[:, 1], "tz": target[:, 2],
-                                     "rot_error": np.repeat(rot, k)}))
+                                     "rot_error": np.repeat(rot, k), "outside_joints": outside}))
         if known:
             balls.append(g["predicted"][:, 0])
             points += [spec.point] * len(g["predicted"])
@@ -194,8 +208,11 @@ def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str]
                               "point_a": names[d["a"]], "point_b": names[d["b"]],
                               **{k: d[k] for k in ("known", "predicted", "error")}})
     rs = V.error_stats(np.concatenate(rot_errs))
-    return {"dataset": name, "model": rec.label, "validation": entry, **V.error_stats(np.concatenate(errs)),
-            "rot_mean": rs["mean"], "rot_max": rs["max"], "rot_rms": rs["rms"]}
+    e = np.concatenate(errs)
+    ranged = (V.inside_outside_stats(e, np.concatenate([o.to_numpy(int) for o in outs])) if rec.joint_range
+              else dict.fromkeys(("outside_share", "rms_inside", "rms_outside"), float("nan")))
+    return {"dataset": name, "model": rec.label, "validation": entry, **V.error_stats(e),
+            "rot_mean": rs["mean"], "rot_max": rs["max"], "rot_rms": rs["rms"], **ranged}
 
 
 def validate(ctx, task, *upstream):
@@ -232,7 +249,7 @@ def validate(ctx, task, *upstream):
     else:
         dist_file.unlink(missing_ok=True)
     columns = ["dataset", "model", "validation", "session", "sample", "point", "error",
-               "px", "py", "pz", "tx", "ty", "tz", "rot_error"]
+               "px", "py", "pz", "tx", "ty", "tz", "rot_error", "outside_joints"]
     write_parquet(pd.concat(samples, ignore_index=True) if samples else pd.DataFrame(columns=columns),
                   cat.results_file(f"{name}_errors"), units=ERROR_UNITS, dataset=name)
     write_parquet(pd.DataFrame(scored, columns=["dataset", "model", "validation", "session", "T_world_base",
@@ -240,8 +257,7 @@ def validate(ctx, task, *upstream):
                   cat.results_file(f"{name}_scored_models"), units={"T_world_base": "m | 1 (row-major 4×4)",
                                                                     "tool_points": "m (k×3, row-major)"},
                   dataset=name)
-    stats_cols = ["dataset", "model", "validation", "n", "mean", "std", "max", "rms", "rot_mean", "rot_max", "rot_rms"]
-    write_parquet(pd.DataFrame(rows) if rows else pd.DataFrame(columns=stats_cols),
+    write_parquet(pd.DataFrame(rows) if rows else pd.DataFrame(columns=STATS_COLUMNS),
                   cat.results_file(f"{name}_validation"), units=STATS_UNITS, dataset=name)
     return {"dataset": name, "stats": rows, "models": [m.to_dict() for m in models], "distances": dist_rows,
             "unavailable": unavailable}
