@@ -269,3 +269,9 @@ def test_validation_counts_postures_beyond_the_training_range(project):
     assert out.returncode == 0, out.stderr
     line = next(ln for ln in out.stdout.splitlines() if ln.startswith("sph_P2_r2"))
     assert "beyond training range" in out.stdout and f"{beyond.mean() * 100:5.0f} %" in line
+    # and `pipeline check` says it before any identification, from the raw joint logs
+    from cobot_calib.report.check import check
+    (name, lines, _), = check(["P2ev"], raw=project / "raw", config=project / "pipeline.yaml",
+                              reports=project / "reports/check")[0]
+    row = next(ln for ln in lines if ln.startswith("| sph_P2_r2 |"))
+    assert f"| {beyond.mean() * 100:.0f} % |" in row

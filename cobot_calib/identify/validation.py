@@ -21,7 +21,7 @@ from cobot_calib.kinematics.gravity import effective_joints
 from cobot_calib.kinematics.model import RobotModel
 
 __all__ = ["predicted_points", "mocap_errors", "scored_model", "scored_sphere_model", "orientation_errors", "closed_chain_errors", "socket_centres",
-           "distance_errors", "error_stats", "repetition_stats", "joint_coverage", "training_range", "joints_outside",
+           "distance_errors", "error_stats", "repetition_stats", "joint_coverage", "training_range", "beyond_range", "joints_outside",
            "inside_outside_stats", "RANGE_MARGIN"]
 
 
@@ -178,15 +178,21 @@ def training_range(q: np.ndarray) -> np.ndarray:
     return np.column_stack([q.min(axis=0), q.max(axis=0)])
 
 
-def joints_outside(q: np.ndarray, joint_range: np.ndarray, prismatic: np.ndarray | None = None) -> np.ndarray:
-    """``(N,)`` per configuration of ``q`` ``(N, n)``, how many joints lie beyond ``joint_range``
-    (:func:`training_range`) by more than :data:`RANGE_MARGIN` — 0: the posture is inside the
-    calibration's training range, > 0: its prediction extrapolates."""
+def beyond_range(q: np.ndarray, joint_range: np.ndarray, prismatic: np.ndarray | None = None) -> np.ndarray:
+    """``(N, n)``: whether each joint of each configuration of ``q`` lies beyond ``joint_range``
+    (:func:`training_range`) by more than :data:`RANGE_MARGIN`."""
     q = np.asarray(q, float)
     lo, hi = np.asarray(joint_range, float).T
     pr = np.zeros(q.shape[1], bool) if prismatic is None else np.asarray(prismatic, bool)
     margin = np.where(pr, RANGE_MARGIN["prismatic"], RANGE_MARGIN["revolute"])
-    return np.count_nonzero((q < lo - margin) | (q > hi + margin), axis=1)
+    return (q < lo - margin) | (q > hi + margin)
+
+
+def joints_outside(q: np.ndarray, joint_range: np.ndarray, prismatic: np.ndarray | None = None) -> np.ndarray:
+    """``(N,)`` per configuration of ``q`` ``(N, n)``, how many joints lie beyond ``joint_range``
+    (:func:`beyond_range`) — 0: the posture is inside the calibration's training range, > 0:
+    its prediction extrapolates."""
+    return np.count_nonzero(beyond_range(q, joint_range, prismatic), axis=1)
 
 
 def inside_outside_stats(errors: np.ndarray, outside: np.ndarray) -> dict[str, float]:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from cobot_calib.catalog import Catalog
-from cobot_calib.identify.validation import joint_coverage
+from cobot_calib.identify.validation import RANGE_MARGIN, beyond_range, joint_coverage, training_range
 from cobot_calib.io.files import atomic_write_text
 from cobot_calib.report.figures import new_figure, save_figure
 from cobot_calib.tasks.sessions import load_session, session_model
@@ -191,8 +191,38 @@ def check_dataset(catalog, cfg, name: str, out_dir: Path) -> tuple[list[str], li
                      "parameters it supports is an empirical question — let cross-validation on these training "
                      "data choose the model (`select: cv`: registration only / joint offsets / full / + joint "
                      "compliance / prior strengths; README, Model selection)")
+    lines += validation_range_section(catalog, cfg, name, model, q, warns)
     lines += ["## Warnings", ""] + ([f"- {w}" for w in warns] or ["- none"])
     return lines, warns
+
+
+def validation_range_section(catalog, cfg, name: str, model, q: np.ndarray, warns: list[str]) -> list[str]:
+    """Per validation set of the config (other than the dataset's own sessions): the share of its
+    postures beyond the dataset's training range (:func:`joints_outside`, as validation counts
+    them after the run); most of them beyond it goes to ``warns`` (its error will measure
+    extrapolation)."""
+    own = set(cfg.datasets[name].sessions)
+    rng = training_range(q)
+    rows = []
+    for entry in cfg.validation:
+        sessions = list(cfg.datasets[entry].sessions) if entry in cfg.datasets else [entry]
+        if set(sessions) <= own or not all((catalog.session_dir(s) / "session.yaml").exists() for s in sessions):
+            continue
+        qv = np.vstack([read_samples(catalog, s, ss, session_model(ss)).q
+                        for s, ss in ((s, load_session(catalog, s)) for s in sessions)])
+        out = beyond_range(qv, rng, model.prismatic)
+        per_joint = [nm for nm, b in zip(model.joint_names, out.any(axis=0)) if b]
+        share = float(np.mean(out.any(axis=1)))
+        rows.append(f"| {entry} | {len(qv)} | {100 * share:.0f} % | {', '.join(per_joint) or '—'} |")
+        if share > 0.5:
+            warns.append(f"validation set '{entry}': {100 * share:.0f} % of its postures lie beyond this dataset's "
+                         f"training joint ranges ({', '.join(per_joint)}): its error will measure extrapolation; "
+                         "training postures that cover those ranges would lower it")
+    if not rows:
+        return []
+    return ["", f"Validation sets against this dataset's training joint ranges (± {RANGE_MARGIN['revolute']:g} rad, "
+            f"{RANGE_MARGIN['prismatic'] * 1e3:g} mm prismatic):", "",
+            "| validation set | postures | beyond the training range | joints beyond it |", "|---|---|---|---|", *rows, ""]
 
 
 def check(names: list[str], raw=None, config=None, reports=None) -> tuple[list[tuple[str, list[str], Path]], bool]:
