@@ -1,6 +1,7 @@
 """Real recordings against issue 15's targets, through `pipeline run` on plain configs.
 
     PYTHONPATH=. python benchmarks/real_data.py [--units panda_3,panda_6] [--keep DIR] [--external DIR]
+        [--reference CLONE_OF_platonics-delft/kinematics_calibration]
 
 The configs are the ones `configs/examples/real/make_sessions.py` writes (what a lab writes: the
 URDF, the recordings, the datasets; no `fix:` gauge lists, no starting values), into a temporary
@@ -80,6 +81,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-tiago", action="store_true")
     ap.add_argument("--no-compliance", action="store_true", help="skip the joint-compliance tables (core API)")
     ap.add_argument("--json", type=Path, default=None, help="write the JSON here (default reports/benchmarks/real_data.json)")
+    ap.add_argument("--reference", type=Path, default=None,
+                    help="a clone of platonics-delft/kinematics_calibration: score its calibrated_urdf/ models too")
     args = ap.parse_args(argv)
     ext = external_dir(args.external)
     if ext is None:
@@ -166,6 +169,26 @@ def main(argv=None) -> int:
             print("\nMUKCa with joint compliance under gravity (core API; Panda inertials of example-robot-data) "
                   "and the evidence prior (the configs' choice), typical model, mm")
             print_table(comp_rows, list(comp_rows[0]))
+    # the upstream MUKCa calibrations (optional clone), scored as ours, beside our model trained
+    # on the same placement
+    ref, ref_rows = {}, []
+    if args.reference is not None and not args.no_compliance:
+        for unit in units:
+            r = ms.mukca_reference(ext, configs, unit, args.reference)
+            if r is None:
+                continue
+            ref[unit] = r
+            same = comp_mukca[unit]["compliance + evidence"]["models"][ms.dataset_name(unit, r["trained_on"])]
+            ts, td = MUKCA_TARGETS.get(unit, (float("nan"), float("nan")))
+            ref_rows.append({"unit": unit, "trained on": r["trained_on"],
+                             "upstream calibration": f"{r['spread_rms_mm']:.3f} / {r['dd_mm']:.3f}",
+                             "ours, same placement": f"{same['spread_rms_mm']:.3f} / {same['dd_mm']:.3f}",
+                             "target": f"{ts:.2f} / {td:.2f}",
+                             "target / upstream spread": f"{ts / r['spread_rms_mm']:.2f}"})
+        if ref_rows:
+            print(f"\nMUKCa upstream calibrations ({args.reference}), median over the other placements, "
+                  "spread / |Δd| in mm, beside our model (compliance + evidence) trained on the same placement")
+            print_table(ref_rows, list(ref_rows[0]))
     # what this model class reaches with nothing held out (one model on all of a unit's
     # placements, scored in-sample): a held-out target below it is out of reach of the class
     floor, floor_rows = {}, []
@@ -219,7 +242,7 @@ def main(argv=None) -> int:
         print(f"  target below FIGAROH full_params on all three: {'met' if cv['met'] else 'NOT met'} ("
               + ", ".join(f"{sc[s] - FIGAROH_FULL[k]:+.2f}" for k, s in TIAGO_HELD_OUT.items()) + " mm)")
     payload = {"external": str(ext), "tiago_cv_api": cv, "compliance_api": {"mukca": comp_mukca, "tiago": comp_tiago},
-               "mukca_floor": floor, "mukca_residuals": left, "seconds": seconds, "exit_codes": out["exit_codes"],
+               "mukca_floor": floor, "mukca_residuals": left, "mukca_reference": ref, "seconds": seconds, "exit_codes": out["exit_codes"],
                              "plain_configs": plain, "mukca_targets_mm": MUKCA_TARGETS, "mukca": mukca,
                              "mukca_met": met, "tiago": tiago, "models": trusted,
                              "met": bool(met) and all(met.values()) and bool(tiago.get("met", args.no_tiago))}
