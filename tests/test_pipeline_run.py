@@ -262,6 +262,12 @@ def test_validation_counts_postures_beyond_the_training_range(project):
     errors = pd.read_parquet(project / "processed/results/nominal_errors.parquet")
     assert errors.outside_joints.isna().all()
     assert "beyond training range" in (project / "reports/P2ev/report.md").read_text()
+    # the model's own prediction 1σ per sample and its RMS per set; none for the nominal
+    per = pd.read_parquet(project / "processed/results/P2ev_errors.parquet")
+    mine = per[(per.model == "pooled") & (per.validation == "sph_P2_r2")]
+    assert np.isfinite(mine.sigma).all() and row.sigma_rms == pytest.approx(np.sqrt(np.mean(mine.sigma ** 2)))
+    assert errors.sigma.isna().all() and np.isnan(stats.loc[("nominal", "nominal", "P1")].sigma_rms)
+    assert "own 1σ (RMS)" in (project / "reports/P2ev/report.md").read_text()
     # pipeline evaluate says the same of a model.yaml
     out = subprocess.run([sys.executable, "-m", "cobot_calib", "evaluate", "--model", str(project / "reports/P2ev/model.yaml"),
                           "--on", "sph_P2_r2", "--config", str(project / "pipeline.yaml"), "--raw", str(project / "raw"),

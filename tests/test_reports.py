@@ -188,6 +188,8 @@ def test_dataset_report_tables_are_the_results(run):
                     assert share == f"{r['outside_share'] * 100:.0f} %"
                     inside, outside = cell_of["RMS inside / outside"].split(" / ")
                     assert close(inside, r["rms_inside"] * MM, 3) and close(outside, r["rms_outside"] * MM, 3)
+                if "own 1σ (RMS)" in cell_of:                            # the model's own prediction 1σ
+                    assert close(cell_of["own 1σ (RMS)"], r["sigma_rms"] * MM, 3)
 
 
 def test_repetition_deltas_and_identifiability(run):

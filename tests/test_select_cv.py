@@ -141,7 +141,7 @@ def test_check_suggests_select_cv_for_a_small_dataset(monkeypatch, tmp_path):
     monkeypatch.setattr(C, "coverage_section", lambda *a, **k: [])
     for select, rows, expect in ((None, 40, True), ("cv", 40, False), (None, 5000, False)):
         n["rows"] = rows
-        cfg = SimpleNamespace(datasets={"T": DatasetSpec(method="mocap", sessions=["t"], select=select)})
+        cfg = SimpleNamespace(datasets={"T": DatasetSpec(method="mocap", sessions=["t"], select=select)}, validation=[])
         _, warns = C.check_dataset(None, cfg, "T", tmp_path)
         assert any("select: cv" in w for w in warns) == expect, (select, rows, warns)
 
@@ -183,7 +183,7 @@ def test_check_suggests_the_evidence_prior_for_one_socket_pair(monkeypatch, tmp_
     monkeypatch.setattr(C, "coverage_section", lambda *a, **k: [])
     for sessions, prior, evidence, cv in ((["h0", "h1"], None, True, False), (["h0", "h1"], "evidence", False, False),
                                           (["h0", "h1", "h2"], None, False, True)):
-        cfg = SimpleNamespace(datasets={"T": DatasetSpec(method="closed_chain", sessions=sessions, prior=prior)})
+        cfg = SimpleNamespace(datasets={"T": DatasetSpec(method="closed_chain", sessions=sessions, prior=prior)}, validation=[])
         _, warns = C.check_dataset(None, cfg, "T", tmp_path)
         assert any("`prior: evidence`" in w and "socket" in w for w in warns) == evidence, (sessions, prior, warns)
         assert any("select: cv" in w for w in warns) == cv, (sessions, prior, warns)

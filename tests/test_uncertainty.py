@@ -132,3 +132,64 @@ def test_weak_data_are_flagged():
     qv = U.evaluation_configurations(NOMINAL)
     err = lambda m: np.sqrt(np.mean(np.sum((tool_points(m, qv) - tool_points(truth, qv)) ** 2, axis=1)))
     assert err(r.model) > 0.5 * err(NOMINAL)
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), centred=st.booleans())
+def test_point_sigmas_match_monte_carlo_with_compliance_and_sockets(seed, centred):
+    """Per configuration, the propagated 1σ of a compliant model's predictions (DH parameters
+    and joint compliances together) against the spread of the predictions themselves over
+    parameter draws — each draw's points taken about their socket's mean when ``groups`` says
+    so (what the spread about a socket's predicted centre can see)."""
+    from cobot_calib.identify.validation import predicted_points
+    from cobot_calib.kinematics.gravity import Inertials, with_compliance
+    rng = np.random.default_rng(seed)
+    inert = Inertials(rng.uniform(0.5, 4.0, 7), rng.uniform(-0.1, 0.1, (7, 3)))
+    base = with_compliance(NOMINAL, np.array([0, 2e-4, 1e-4, 3e-4, 0, 5e-4, 0]), inert)
+    names = ["a2", "d3", "theta4", "alpha5", "tool1_z", "c2", "c4", "c6"]
+    A = rng.normal(size=(len(names), len(names)))
+    scale = np.array([1e-5] * 5 + [2e-6] * 3)                # m | rad; compliances rad/N·m (as large an effect)
+    cov = (A @ A.T + np.eye(len(names))) / len(names) * np.outer(scale, scale)
+    q = NOMINAL.random_configurations(40, rng=seed)
+    groups = np.repeat([0, 1], 20) if centred else None
+    sig = U.point_sigmas(base, names, cov, q, groups=groups)[:, 0]
+    x0 = base.parameter_vector()
+    idx = [base.parameter_names().index(nm) for nm in names[:5]]
+    P = []
+    for d in rng.multivariate_normal(np.zeros(len(names)), cov, 600):
+        x = x0.copy()
+        x[idx] += d[:5]
+        c = base.compliance.copy()
+        c[[1, 3, 5]] += d[5:]
+        p = predicted_points(base.with_parameter_vector(x).replace(compliance=c), q)[:, 0]
+        if centred:
+            p = p - np.vstack([p[groups == g].mean(axis=0) for g in groups])
+        P.append(p)
+    P = np.array(P)
+    mc = np.sqrt(np.mean(np.sum((P - P.mean(axis=0)) ** 2, axis=-1), axis=0))     # (N,)
+    assert np.sqrt(np.mean(sig ** 2)) == pytest.approx(np.sqrt(np.mean(mc ** 2)), rel=0.1)
+    assert np.corrcoef(sig, mc)[0, 1] > 0.9                  # per configuration, not only on average
+
+
+def test_closed_chain_models_predict_their_held_out_spread():
+    """Over noise draws on two training sockets, each identified closed-chain model's own 1σ on
+    a held-out socket (:func:`point_sigmas`, socket centre removed) equals the RMS spread its
+    predictions there actually have about their centre (the true points all coincide, so that
+    spread is the model's error alone)."""
+    from synthetic import socket_configurations
+    from cobot_calib.identify.validation import closed_chain_errors
+    truth = perturbed(NOMINAL, seed=21)
+    centres = np.array([[0.45, -0.1, 0.3], [0.45, 0.15, 0.3]])
+    q = np.vstack([socket_configurations(truth, c, 60, seed=k) for k, c in enumerate(centres)])
+    socket = np.repeat([0, 1], 60)
+    held = socket_configurations(truth, np.array([0.3, 0.35, 0.45]), 80, seed=7)
+    rng = np.random.default_rng(8)
+    sigma, spread, predicted = 2e-4, [], []
+    D = float(np.linalg.norm(centres[0] - centres[1]))
+    for _ in range(12):
+        qn = q + rng.normal(0, sigma / 0.8, q.shape)          # joint noise: ~0.2 mm at the ball
+        r = identify(NOMINAL, Measurements(qn, socket=socket, distances=((0, 1, D),)))
+        C = U.covariance(r.free_std(), np.asarray(r.correlation))
+        predicted.append(np.mean(U.point_sigmas(r.model, r.free, C, held, groups=np.zeros(len(held))) ** 2))
+        spread.append(np.mean(closed_chain_errors(r.model, held, np.zeros(len(held), int)) ** 2))
+    assert np.sqrt(np.mean(spread)) == pytest.approx(np.sqrt(np.mean(predicted)), rel=0.25)

@@ -103,6 +103,18 @@ class Identification:
     def trusted(self) -> bool:
         return self.success and not any(w.startswith("untrusted") for w in self.warnings)
 
+    def free_std(self) -> np.ndarray:
+        """``(len(free),)`` the 1σ of every free parameter, in the order of ``free`` and of
+        ``correlation`` (a compliance ``c<i>`` from ``compliance_std``; NaN where unknown)."""
+        out = []
+        for nm in self.free:
+            if nm[:1] == "c" and nm[1:].isdigit():
+                v = None if self.compliance_std is None else self.compliance_std[int(nm[1:]) - 1]
+            else:
+                v = self.std.get(nm)
+            out.append(np.nan if v is None else float(v))
+        return np.array(out)
+
 
 # ----------------------------------------------------------------------------------- helpers
 def nominal_socket_centres(model: RobotModel, meas: Measurements) -> np.ndarray:

@@ -50,21 +50,60 @@ def rigid_motion_basis(points: np.ndarray) -> np.ndarray:
     return U_[:, s > RANK_RTOL * s[0]]
 
 
+def point_sigmas(model: RobotModel, names: list[str], cov: np.ndarray, q: np.ndarray,
+                 rigid_free: bool = False, groups: np.ndarray | None = None) -> np.ndarray:
+    """``(N, k)`` the 1σ position uncertainty (m) of each tool point at each configuration of
+    ``q``: ``sqrt(tr(J_i C J_iᵀ))``, ``J`` the Jacobian of the predicted points with respect to
+    the parameters ``names`` and ``C`` their covariance (linear propagation, METHOD.md §5). A
+    compliance ``c<i>`` moves the points as ``θ_i`` (``d_i`` prismatic) does, times the gravity
+    torque ``τ_i(q)`` of the model's own inertials; ``q`` are the measured joints (the points
+    are predicted at :func:`~cobot_calib.kinematics.gravity.effective_joints`).
+
+    What a validation cannot see is removed first: ``rigid_free``, the rigid motions of the
+    whole set (a model registered to the data, a closed chain); ``groups`` ``(N,)``, each
+    group's mean displacement (a socket's centre is the mean of its predictions, so a common
+    shift of one socket's points is no error of the spread about it)."""
+    from cobot_calib.kinematics.gravity import effective_joints, gravity_torques, inertials_of
+
+    q = np.asarray(q, float)
+    q_eff = effective_joints(model, q)
+    all_names = model.parameter_names()
+    _, J = identification_jacobian(model, q_eff)               # (N, k, 3, P)
+    cols = []
+    tau = None
+    for nm in names:
+        if nm[:1] == "c" and nm[1:].isdigit():                 # a joint compliance: ∂p/∂c_i = ∂p/∂q_i · τ_i
+            i = int(nm[1:]) - 1
+            tau = gravity_torques(model, q_eff, inertials_of(model)) if tau is None else tau
+            joint = all_names.index(f"{'d' if model.prismatic[i] else 'theta'}{i + 1}")
+            cols.append(J[..., joint] * tau[:, i, None, None])
+        else:
+            cols.append(J[..., all_names.index(nm)])
+    N, k = J.shape[:2]
+    Jp = np.stack(cols, axis=-1) if cols else np.zeros((N, k, 3, 0))    # (N, k, 3, p)
+    if groups is not None:
+        g = np.asarray(groups)
+        for u in np.unique(g):
+            Jp[g == u] -= Jp[g == u].mean(axis=0)
+    if rigid_free:
+        Jv = Jp.reshape(-1, Jp.shape[-1])
+        Q = rigid_motion_basis(tool_points(model, q_eff).reshape(-1, 3))
+        Jp = (Jv - Q @ (Q.T @ Jv)).reshape(Jp.shape)
+    return np.sqrt(np.clip(np.einsum("nkip,pq,nkiq->nk", Jp, np.asarray(cov, float), Jp), 0.0, None))
+
+
 def prediction_sigma(model: RobotModel, names: list[str], cov: np.ndarray, q: np.ndarray,
                      rigid_free: bool = False) -> float:
     """RMS over ``q`` of the 1σ position uncertainty (m) of every tool point: ``sqrt(mean_i
-    tr(J_i C J_iᵀ))`` with ``J`` the identification Jacobian of the parameters ``names`` and
-    ``C`` their covariance (linear propagation). ``rigid_free``: rigid motions of the whole set
+    tr(J_i C J_iᵀ))`` (:func:`point_sigmas`). ``rigid_free``: rigid motions of the whole set
     of predictions are projected out first (closed chains)."""
-    all_names = model.parameter_names()
-    idx = [all_names.index(nm) for nm in names]
-    _, J = identification_jacobian(model, q)                   # (N, k, 3, P)
-    Jv = J[..., idx].reshape(-1, len(idx))                     # (N·k·3, p)
-    if rigid_free:
-        Q = rigid_motion_basis(tool_points(model, q).reshape(-1, 3))
-        Jv = Jv - Q @ (Q.T @ Jv)
-    M = Jv.shape[0] // 3
-    return float(np.sqrt(max(np.einsum("ip,pq,iq->", Jv, cov, Jv), 0.0) / M))
+    return float(np.sqrt(np.mean(point_sigmas(model, names, cov, q, rigid_free) ** 2)))
+
+
+def covariance(std: np.ndarray, correlation: np.ndarray) -> np.ndarray:
+    """The covariance of parameters with 1σ ``std`` and ``correlation`` matrix."""
+    s = np.asarray(std, float)
+    return np.asarray(correlation, float) * np.outer(s, s)
 
 
 def correction_rms(start: RobotModel, model: RobotModel, q: np.ndarray, rigid_free: bool = False) -> float:

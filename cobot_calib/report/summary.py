@@ -67,13 +67,17 @@ ROT_HEADERS = ["e_R mean", "e_R max"]
 RANGE_HEADERS = ["beyond training range", "RMS inside / outside"]
 
 
-def _has_range(g: pd.DataFrame) -> bool:
-    """Whether a validation set's rows say how many samples lie beyond the models' training ranges."""
-    return "outside_share" in g and bool(np.isfinite(pd.to_numeric(g["outside_share"], errors="coerce")).any())
+def _has(g: pd.DataFrame, col: str) -> bool:
+    """Whether some row of a validation set has a value in ``col``."""
+    return col in g and bool(np.isfinite(pd.to_numeric(g[col], errors="coerce")).any())
+
+
+def _num(v) -> float:
+    return float(pd.to_numeric(pd.Series([v]), errors="coerce").iloc[0])
 
 
 def _range_cells(r) -> list[str]:
-    share = pd.to_numeric(pd.Series([r.get("outside_share")]), errors="coerce").iloc[0]
+    share = _num(r.get("outside_share"))
     if not np.isfinite(share):
         return ["—", "—"]
     return [f"{share * 100:.0f} %", f"{_fmt(r['rms_inside'] * MM)} / {_fmt(r['rms_outside'] * MM)}"]
@@ -81,7 +85,7 @@ def _range_cells(r) -> list[str]:
 
 def _has_orientation(g: pd.DataFrame) -> bool:
     """Whether a validation set's rows carry an orientation error [4.4] (a tool rigid body)."""
-    return "rot_mean" in g and bool(np.isfinite(pd.to_numeric(g["rot_mean"], errors="coerce")).any())
+    return _has(g, "rot_mean")
 
 
 def _rot_cells(r) -> list[str]:
@@ -508,23 +512,30 @@ def report_validation(ds: str, stats: pd.DataFrame, distances: pd.DataFrame | No
     distances, the distance between each model's socket centres against the known one."""
     lines = []
     sub = stats[stats.dataset.isin([ds, "nominal"])]
-    if _has_range(sub):
+    if _has(sub, "outside_share"):
         lines += ["", "*Beyond training range*: the share of samples with a joint outside the range of the "
                   f"model's training configurations (± {RANGE_MARGIN['revolute']:g} rad, "
                   f"{RANGE_MARGIN['prismatic'] * MM:g} mm prismatic), and the RMS error of the samples inside / "
                   "outside it, mm. Errors outside measure extrapolation: to lower them, record postures that "
                   "cover those joint ranges."]
+    if _has(sub, "sigma_rms"):
+        lines += ["", "*Own 1σ*: the model's own prediction uncertainty on these samples (its parameter covariance "
+                  "propagated to the points, RMS over the samples; what the validation cannot see — a socket's "
+                  "centre, a registration — removed), mm. A model as good as its training data allow scores about "
+                  "√(training RMS² + own 1σ²); an error well above that is something the model does not describe."]
     for entry, g in sub.groupby("validation", sort=False):
         nom = g[g.dataset == "nominal"]["mean"]
         ref = float(nom.iloc[0]) if len(nom) else np.nan
         rot = _has_orientation(g)
         lines += ["", f"### Validation on `{entry}` (position error, mm{'; orientation error e_R, deg' if rot else ''})", ""]
-        ranged = _has_range(g)
+        ranged, sig = _has(g, "outside_share"), _has(g, "sigma_rms")
         rows = [[r["dataset"], r["model"], r["n"], _fmt(r["mean"] * MM), _fmt(r["std"] * MM), _fmt(r["max"] * MM),
                  f"×{ref / r['mean']:.2f}" if np.isfinite(ref) and r["mean"] > 0 else "—"]
-                + (_rot_cells(r) if rot else []) + (_range_cells(r) if ranged else []) for _, r in g.iterrows()]
+                + (_rot_cells(r) if rot else []) + (_range_cells(r) if ranged else [])
+                + ([_fmt(_num(r.get("sigma_rms")) * MM)] if sig else []) for _, r in g.iterrows()]
         lines += md_table(["dataset", "model", "samples", "mean", "std", "max", "nominal / model"]
-                          + (ROT_HEADERS if rot else []) + (RANGE_HEADERS if ranged else []), rows)
+                          + (ROT_HEADERS if rot else []) + (RANGE_HEADERS if ranged else [])
+                          + (["own 1σ (RMS)"] if sig else []), rows)
         d = distances[(distances.validation == entry) & distances.dataset.isin([ds, "nominal"])] \
             if distances is not None and not distances.empty else ()
         if len(d):

@@ -291,7 +291,8 @@ def fit_least_squares(catalog, name: str, spec, root=None) -> list[Fitted]:
             compliance=None if res.compliance is None else [float(v) for v in res.compliance],
             compliance_std=None if res.compliance_std is None else
             [None if not np.isfinite(v) else float(v) for v in res.compliance_std],
-            selection=selection if label == "pooled" else None, joint_range=_joint_range(used.q))
+            selection=selection if label == "pooled" else None, joint_range=_joint_range(used.q),
+            free_std=tuple(float(v) for v in res.free_std()))
         std = dict(res.std)
         if res.compliance_std is not None:
             std.update({f"c{i + 1}": (float(v) if np.isfinite(v) else None) for i, v in enumerate(res.compliance_std)})

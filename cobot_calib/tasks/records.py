@@ -54,6 +54,7 @@ class ModelRecord:
     compliance_std: list | None = None          # their 1σ (None: not estimated)
     selection: dict | None = None               # select: cv — candidates, CV RMS per fold, the winner and why
     joint_range: tuple | None = None            # (n, 2) per joint the training configurations' min, max (rad | m)
+    free_std: tuple = ()                        # 1σ of each free parameter (order of free / correlation)
 
     # -- conversions ---------------------------------------------------------------------
     @classmethod
@@ -66,7 +67,7 @@ class ModelRecord:
             raise ValueError(f"model record: unknown fields {sorted(unknown)}")
         kw = {}
         for k, v in d.items():
-            if k in ("warnings", "free", "socket_names") and v is not None:
+            if k in ("warnings", "free", "socket_names", "free_std") and v is not None:
                 v = tuple(v)
             elif k in ("correlation", "axes") and v is not None:
                 v = tuple(map(tuple, v)) if k == "correlation" else tuple(v)

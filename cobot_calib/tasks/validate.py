@@ -12,6 +12,7 @@ import pandas as pd
 from scipy.spatial.transform import Rotation
 
 from cobot_calib.errors import InputError
+from cobot_calib.identify import uncertainty as U
 from cobot_calib.identify import validation as V
 from cobot_calib.io.models import load_model
 from cobot_calib.io.parquet import read_parquet, write_parquet
@@ -23,13 +24,14 @@ from cobot_calib.tasks.scope import Scope
 from cobot_calib.tasks.sessions import load_session, read_joints_table, read_static_table, session_model
 
 ERROR_UNITS = {"error": "m", "px": "m", "py": "m", "pz": "m", "tx": "m", "ty": "m", "tz": "m",
-               "rot_error": "rad", "outside_joints": "joints"}
+               "rot_error": "rad", "outside_joints": "joints", "sigma": "m"}
 STATS_UNITS = {"mean": "m", "std": "m", "max": "m", "rms": "m", "rot_mean": "rad", "rot_max": "rad",
-               "rot_rms": "rad", "outside_share": "1", "rms_inside": "m", "rms_outside": "m"}
-# one row per (dataset, model, validation set): error statistics [4.3, 4.4] and, for a model that
-# records its training range, the share of samples beyond it and the RMS error inside / outside
+               "rot_rms": "rad", "outside_share": "1", "rms_inside": "m", "rms_outside": "m", "sigma_rms": "m"}
+# one row per (dataset, model, validation set): error statistics [4.3, 4.4]; for a model that
+# records its training range, the share of samples beyond it and the RMS error inside / outside;
+# for a model with a covariance, the RMS of its own prediction 1σ on these samples
 STATS_COLUMNS = ["dataset", "model", "validation", "n", "mean", "std", "max", "rms", "rot_mean", "rot_max", "rot_rms",
-                 "outside_share", "rms_inside", "rms_outside"]
+                 "outside_share", "rms_inside", "rms_outside", "sigma_rms"]
 
 
 def outputs(catalog, name: str) -> list:
@@ -104,7 +106,8 @@ def validation_points(catalog, model: RobotModel, session: str, model_frame: str
         # keeps the session's drawing ball (``tool_nominal`` None)
         m = V.scored_sphere_model(m, q, fit_tool=other_tool and tool_nominal is not None)
         pred = V.predicted_points(m, q)
-        return {"q": q, "predicted": pred, "target": np.broadcast_to(pred.mean(axis=0), pred.shape), "model": m}
+        return {"q": q, "predicted": pred, "target": np.broadcast_to(pred.mean(axis=0), pred.shape), "model": m,
+                "kind": "sphere", "aligned": False, "other_tool": other_tool}
     if spec.kind == "static":
         q, pts, frame = read_static_table(catalog, session)
         if m.n_tool_points == 1 < pts.shape[1]:             # one tool point for every measured point
@@ -118,13 +121,36 @@ def validation_points(catalog, model: RobotModel, session: str, model_frame: str
         q, pts = D.mocap_static_windows(catalog, [session])
         auto = model_frame != "base"
     meas = np.asarray(pts, float).reshape(len(q), -1, 3)
-    m = V.scored_model(m, q, meas, align=_align(align, auto), fit_tool=other_tool)
-    out = {"q": q, "predicted": V.predicted_points(m, q), "target": meas, "model": m}
+    aligned = _align(align, auto)
+    m = V.scored_model(m, q, meas, align=aligned, fit_tool=other_tool)
+    out = {"q": q, "predicted": V.predicted_points(m, q), "target": meas, "model": m, "kind": spec.kind,
+           "aligned": aligned, "other_tool": other_tool}
     R = window_rotations(catalog, session) if spec.kind != "static" else None
     if R is not None and len(R) == len(q):
         # [4.4]: the scored model predicts in the data's frame (registered to it when aligned)
         out["rot_error"] = V.orientation_errors(m, q, R)[0]
     return out
+
+
+def predicted_sigmas(rec: ModelRecord, g: dict) -> np.ndarray | None:
+    """``(N·k,)`` per sample of :func:`validation_points` ``g``, the 1σ of the model's own
+    prediction there: its posterior parameter covariance (the record's ``free``, ``free_std``,
+    ``correlation``) propagated to the points (:func:`cobot_calib.identify.uncertainty.point_sigmas`),
+    with what this validation cannot see removed — the session's socket centre (a sphere set:
+    the spread is about the mean prediction), the rigid motions of a re-registered model, and
+    the tool of a model calibrated with another one (fitted here). ``None`` for a model without
+    a covariance (the nominal, geometric models)."""
+    if not rec.free or len(rec.free_std) != len(rec.free):
+        return None
+    std, R = np.asarray(rec.free_std, float), np.asarray(rec.correlation, float)
+    names = g["model"].parameter_names()
+    keep = [i for i, nm in enumerate(rec.free) if np.isfinite(std[i])
+            and (nm in names or (nm[:1] == "c" and nm[1:].isdigit()))
+            and not (g["other_tool"] and nm.startswith("tool"))]
+    cov = U.covariance(std[keep], R[np.ix_(keep, keep)])
+    groups = np.zeros(len(g["q"])) if g["kind"] == "sphere" else None
+    return U.point_sigmas(g["model"], [rec.free[i] for i in keep], cov, g["q"], rigid_free=g["aligned"],
+                          groups=groups).ravel()
 
 
 def window_rotations(catalog, session: str) -> np.ndarray | None:
@@ -172,7 +198,7 @@ def _entry_distances(catalog, scope: Scope, entry: str):
 
 def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str], known, samples, dist_rows,
            scored):
-    errs, outs, rot_errs, balls, points = [], [], [], [], []
+    errs, outs, sigs, rot_errs, balls, points = [], [], [], [], [], []
     for s in sessions:
         spec = load_session(catalog, s)
         model = load_model(rec.model_yaml) if rec.model_yaml else session_model(spec)
@@ -185,6 +211,9 @@ def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str]
         outside = (pd.array(np.repeat(V.joints_outside(g["q"], rec.joint_range, model.prismatic), k), dtype="Int8")
                    if rec.joint_range else pd.array([pd.NA] * len(e), dtype="Int8"))
         outs.append(outside)
+        sig = predicted_sigmas(rec, g)
+        sig = np.full(len(e), np.nan) if sig is None else sig
+        sigs.append(sig)
         sm = g["model"]
         scored.append({"dataset": name, "model": rec.label, "validation": entry, "session": s,
                        "T_world_base": sm.T_world_base.ravel().tolist(), "tool_points": sm.tool_points.ravel().tolist()})
@@ -196,7 +225,7 @@ def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str]
                                      "error": e,
                                      "px": pred[:, 0], "py": pred[:, 1], "pz": pred[:, 2],
                                      "tx": target[:, 0], "ty": target[:, 1], "tz": target[:, 2],
-                                     "rot_error": np.repeat(rot, k), "outside_joints": outside}))
+                                     "rot_error": np.repeat(rot, k), "outside_joints": outside, "sigma": sig}))
         if known:
             balls.append(g["predicted"][:, 0])
             points += [spec.point] * len(g["predicted"])
@@ -211,8 +240,10 @@ def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str]
     e = np.concatenate(errs)
     ranged = (V.inside_outside_stats(e, np.concatenate([o.to_numpy(int) for o in outs])) if rec.joint_range
               else dict.fromkeys(("outside_share", "rms_inside", "rms_outside"), float("nan")))
+    sig = np.concatenate(sigs)
     return {"dataset": name, "model": rec.label, "validation": entry, **V.error_stats(e),
-            "rot_mean": rs["mean"], "rot_max": rs["max"], "rot_rms": rs["rms"], **ranged}
+            "rot_mean": rs["mean"], "rot_max": rs["max"], "rot_rms": rs["rms"], **ranged,
+            "sigma_rms": float(np.sqrt(np.mean(sig ** 2))) if np.isfinite(sig).any() else float("nan")}
 
 
 def validate(ctx, task, *upstream):
@@ -249,7 +280,7 @@ def validate(ctx, task, *upstream):
     else:
         dist_file.unlink(missing_ok=True)
     columns = ["dataset", "model", "validation", "session", "sample", "point", "error",
-               "px", "py", "pz", "tx", "ty", "tz", "rot_error", "outside_joints"]
+               "px", "py", "pz", "tx", "ty", "tz", "rot_error", "outside_joints", "sigma"]
     write_parquet(pd.concat(samples, ignore_index=True) if samples else pd.DataFrame(columns=columns),
                   cat.results_file(f"{name}_errors"), units=ERROR_UNITS, dataset=name)
     write_parquet(pd.DataFrame(scored, columns=["dataset", "model", "validation", "session", "T_world_base",
