@@ -217,10 +217,13 @@ def main(argv=None) -> int:
                                   " ".join(f"{v:.2f}" for v in r["periodic_share_by_joint"]) + f" ({r['chance']:.2f})",
                               "spread in range / out of range": f"{g['in the training range'] or float('nan'):.3f} / "
                                                                 f"{g['out of range'] or float('nan'):.3f}",
-                              "out of range (samples)": f"{g['out of range (share of samples)']:.0%}"})
+                              "out of range (samples)": f"{g['out of range (share of samples)']:.0%}",
+                              "spread / own forecast": f"{r['observed_mm']:.3f} / {r['forecast_mm']:.3f} "
+                                                       f"(×{r['observed_over_forecast']:.2f})"})
         if left_rows:
             print("\nMUKCa, what is left on held-out placements (compliance + evidence prior models; medians over "
-                  "model × held-out placement; spread in mm, inside / outside the training joint ranges ± 0.05 rad)")
+                  "model × held-out placement; spread in mm, inside / outside the training joint ranges ± 0.05 rad; the "
+                  "models' own forecast: training RMS ⊕ their prediction 1σ on the held-out postures)")
             print_table(left_rows, list(left_rows[0]))
     comp_tiago = []
     if not args.no_tiago and not args.no_compliance:

@@ -629,17 +629,22 @@ def mukca_residuals(ext: Path, configs: Path, folder: str) -> dict:
     """What the single-placement models (compliance + evidence prior, as the configs) leave on the
     folder's other placements: per joint, the median over (model, held-out placement) of the
     residual variance a once-per-turn term in that joint explains (:func:`periodic_share`), and
+    the models' own forecast of their held-out spread (training RMS ⊕ the prediction 1σ of
+    their posterior covariance there, :func:`cobot_calib.identify.uncertainty.point_sigmas`)
+    against the observed one (medians over the pairs, mm, and of their ratio), and
     the held-out RMS spread by posture group as in FIGAROH's protocol: postures inside the
     training placement's joint ranges (± ``validation.RANGE_MARGIN``) and outside (extrapolation), medians
     over the pairs, mm (and each group's share of the samples)."""
     from cobot_calib.identify.least_squares import Measurements, identify
+    from cobot_calib.identify.uncertainty import covariance, point_sigmas
     from cobot_calib.identify.validation import joints_outside, predicted_points, socket_centres, training_range
     nominal, inert, pls, data = _mukca_unit(ext, configs, folder)
     shares, groups = [], {}
-    chance = []
+    chance, forecast, observed = [], [], []
     for pl, (q, s) in data.items():
         res = identify(nominal, Measurements(q, socket=s, distances=((0, 1, HOLE_DISTANCE),)),
                        compliance=inert, prior="evidence")
+        cov, noise = covariance(res.free_std(), np.asarray(res.correlation)), float(np.sqrt(np.mean(res.residuals ** 2)))
         for o in pls:
             if o == pl:
                 continue
@@ -649,12 +654,19 @@ def mukca_residuals(ext: Path, configs: Path, folder: str) -> dict:
             shares.append(periodic_share(r, qq, ss))
             chance.append(2.0 / np.mean(np.bincount(ss)))
             e = np.linalg.norm(r, axis=1)
+            # the model's own forecast of this spread: its training RMS ⊕ its prediction 1σ here
+            own = float(np.sqrt(np.mean(point_sigmas(res.model, res.free, cov, qq, groups=ss) ** 2)))
+            forecast.append(np.hypot(noise, own))
+            observed.append(float(np.sqrt(np.mean(e ** 2))))
             inside = joints_outside(qq, training_range(q), res.model.prismatic) == 0
             for name, m in (("in the training range", inside), ("out of range", ~inside)):
                 groups.setdefault(name, []).append(float(np.sqrt(np.mean(e[m] ** 2)) * 1e3) if m.any() else np.nan)
                 groups.setdefault(f"{name} (share of samples)", []).append(float(m.mean()))
     med = np.median(np.array(shares), axis=0)
+    forecast, observed = np.array(forecast), np.array(observed)
     return {"pairs": len(shares), "periodic_share_by_joint": [float(v) for v in med], "chance": float(np.median(chance)),
+            "forecast_mm": float(np.median(forecast) * 1e3), "observed_mm": float(np.median(observed) * 1e3),
+            "observed_over_forecast": float(np.median(observed / forecast)),
             "by_group": {k: float(np.nanmedian(v)) if np.isfinite(v).any() else None for k, v in groups.items()}}
 
 
