@@ -215,6 +215,7 @@ def main(argv=None) -> int:
             left_rows.append({"unit": unit, "pairs": r["pairs"],
                               "once-per-turn share, joints 1–7 (chance)":
                                   " ".join(f"{v:.2f}" for v in r["periodic_share_by_joint"]) + f" ({r['chance']:.2f})",
+                              "same, training residuals": " ".join(f"{v:.2f}" for v in r["periodic_share_training_by_joint"]),
                               "spread in range / out of range": f"{g['in the training range'] or float('nan'):.3f} / "
                                                                 f"{g['out of range'] or float('nan'):.3f}",
                               "out of range (samples)": f"{g['out of range (share of samples)']:.0%}",

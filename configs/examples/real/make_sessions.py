@@ -627,24 +627,29 @@ def periodic_share(r: np.ndarray, q: np.ndarray, socket: np.ndarray) -> np.ndarr
 
 def mukca_residuals(ext: Path, configs: Path, folder: str) -> dict:
     """What the single-placement models (compliance + evidence prior, as the configs) leave on the
-    folder's other placements: per joint, the median over (model, held-out placement) of the
-    residual variance a once-per-turn term in that joint explains (:func:`periodic_share`), and
-    the models' own forecast of their held-out spread (training RMS ⊕ the prediction 1σ of
-    their posterior covariance there, :func:`cobot_calib.identify.uncertainty.point_sigmas`)
-    against the observed one (medians over the pairs, mm, and of their ratio), and
-    the held-out RMS spread by posture group as in FIGAROH's protocol: postures inside the
-    training placement's joint ranges (± ``validation.RANGE_MARGIN``) and outside (extrapolation), medians
-    over the pairs, mm (and each group's share of the samples)."""
+    folder's other placements; medians over the (model, held-out placement) pairs:
+
+    - per joint, the share of the residual variance a once-per-turn term in that joint explains
+      (:func:`periodic_share`), on the held-out residuals and on the models' training residuals
+      (what the training data themselves show of such a term);
+    - the models' own forecast of their held-out spread (training RMS ⊕ the prediction 1σ of
+      their posterior covariance there, :func:`cobot_calib.identify.uncertainty.point_sigmas`)
+      against the observed spread (mm), and their ratio;
+    - the held-out RMS spread by posture group, as in FIGAROH's protocol: postures inside the
+      training placement's joint ranges (± ``validation.RANGE_MARGIN``) and outside
+      (extrapolation), mm, and each group's share of the samples."""
     from cobot_calib.identify.least_squares import Measurements, identify
     from cobot_calib.identify.uncertainty import covariance, point_sigmas
     from cobot_calib.identify.validation import joints_outside, predicted_points, socket_centres, training_range
     nominal, inert, pls, data = _mukca_unit(ext, configs, folder)
     shares, groups = [], {}
-    chance, forecast, observed = [], [], []
+    chance, forecast, observed, train_shares = [], [], [], []
     for pl, (q, s) in data.items():
         res = identify(nominal, Measurements(q, socket=s, distances=((0, 1, HOLE_DISTANCE),)),
                        compliance=inert, prior="evidence")
         cov, noise = covariance(res.free_std(), np.asarray(res.correlation)), float(np.sqrt(np.mean(res.residuals ** 2)))
+        p = predicted_points(res.model, q)[:, 0]
+        train_shares.append(periodic_share(p - socket_centres(p, s)[s], q, s))      # in-sample residuals
         for o in pls:
             if o == pl:
                 continue
@@ -665,6 +670,7 @@ def mukca_residuals(ext: Path, configs: Path, folder: str) -> dict:
     med = np.median(np.array(shares), axis=0)
     forecast, observed = np.array(forecast), np.array(observed)
     return {"pairs": len(shares), "periodic_share_by_joint": [float(v) for v in med], "chance": float(np.median(chance)),
+            "periodic_share_training_by_joint": [float(v) for v in np.median(np.array(train_shares), axis=0)],
             "forecast_mm": float(np.median(forecast) * 1e3), "observed_mm": float(np.median(observed) * 1e3),
             "observed_over_forecast": float(np.median(observed / forecast)),
             "by_group": {k: float(np.nanmedian(v)) if np.isfinite(v).any() else None for k, v in groups.items()}}
