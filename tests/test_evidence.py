@@ -75,7 +75,7 @@ def test_groups_are_estimated_separately():
 def test_update_bounds_and_groups():
     assert E.prior_group("a3") == "length" and E.prior_group("d1") == "length"
     assert E.prior_group("alpha2") == "twist" and E.prior_group("theta7") == "offset"
-    assert E.prior_group("tool1_x") is None and E.prior_group("base_rz") is None and E.prior_group("c3") is None
+    assert E.prior_group("tool1_x") is None and E.prior_group("base_rz") is None and E.prior_group("c3") == "compliance"
     # a group the data determine completely (posterior = prior variance → γ = 0): the 1σ collapses
     out = E.update_sigmas([1e-3], [1e-6], [1e-3], ["length"])
     assert out["length"] == E.SIGMA_MIN
@@ -125,3 +125,25 @@ def test_evidence_prior_rejects_other_strings():
     q = NOMINAL.random_configurations(30, rng=5)
     with pytest.raises(ValueError, match="evidence"):
         identify(NOMINAL, Measurements(q, points=tool_points(NOMINAL, q)[:, None]), prior="auto")
+
+
+@pytest.mark.parametrize("seed", [12, 14])
+def test_evidence_weighs_the_joint_compliances_too(seed):
+    """Under ``prior="evidence"`` the compliances share one prior 1σ around the rigid robot:
+    a compliant truth keeps a wide one and its compliances come back within 3σ (2σ for most);
+    a rigid truth, on few postures, gets it collapsed and no compliance worth a deflection."""
+    from test_identify import NOMINAL as PANDA, _compliant_case
+    from cobot_calib.kinematics.gravity import gravity_torques
+    inert, true, c, q, pts, pts_rigid = _compliant_case(seed=seed, n=400)
+    res = identify(PANDA, Measurements(q, points=pts), identify_base=True, compliance=inert, point_sigma=1e-4,
+                   prior="evidence")
+    assert res.prior_groups["compliance"] > 3e-5                 # the data ask for compliance
+    est = [j for j in range(7) if f"c{j + 1}" in res.free]
+    z = np.abs(res.compliance[est] - c[est]) / res.compliance_std[est]
+    assert np.all(z < 3) and np.mean(z < 2) >= 0.6, z
+    few = slice(0, 40)
+    rigid = identify(PANDA, Measurements(q[few], points=pts_rigid[few]), identify_base=True, compliance=inert,
+                     point_sigma=1e-4, prior="evidence")
+    assert rigid.prior_groups["compliance"] < 1e-5               # ~ held at the rigid robot
+    deflection = np.abs(gravity_torques(rigid.model, q[few], inert) * rigid.compliance).max()
+    assert deflection < 2e-5, deflection                         # rad: nothing a fit would notice

@@ -59,6 +59,12 @@ def test_runs_end_to_end_and_exports_every_model(real):
             d = real["root"] / "reports" / name / ds
             assert (d / "model.yaml").exists() and (d / "model.urdf").exists() and (d / "report.md").exists(), ds
         assert (real["root"] / "reports" / name / "summary.md").exists()
+    # a single-placement MUKCa model (compliance: true, prior: evidence): the evidence chose a 1σ
+    # for the joint compliances too, and the report and model.yaml say so
+    src = yaml.safe_load((real["root"] / "reports/mukca_panda_3/panda_3__backcenter/model.yaml").read_text())["source"]
+    assert src["prior"]["from"] == "evidence" and 0 < src["prior"]["compliance"] < 1.0
+    report = (real["root"] / "reports/mukca_panda_3/panda_3__backcenter/report.md").read_text()
+    assert f"{src['prior']['compliance'] * 1e3:.3g} mrad/N·m on the joint compliances" in report
 
 
 def test_sessions_point_at_the_external_files_without_copies(real):
@@ -166,8 +172,10 @@ def test_mukca_plain_gauge_predicts_as_the_hand_written_one(real):
     q = [np.loadtxt(EXTERNAL / f"mukca_sockets/panda_3/backleft/hole_{h}.csv", delimiter=",") for h in (0, 1)]
     meas = Measurements(np.vstack(q), socket=np.repeat([0, 1], [len(q[0]), len(q[1])]), distances=((0, 1, 0.05),))
     from cobot_calib.kinematics.gravity import effective_joints, inertials_of
-    # the config's single-placement datasets carry `compliance: true`: the hand-written gauge too
-    hand = identify(nominal, meas, fix=real["ms"].PANDA_FIX_BEFORE, compliance=inertials_of(nominal)).model
+    # the config's single-placement datasets carry `compliance: true` and `prior: evidence`: the
+    # hand-written gauge too
+    hand = identify(nominal, meas, fix=real["ms"].PANDA_FIX_BEFORE, compliance=inertials_of(nominal),
+                    prior="evidence").model
     held = np.vstack([np.loadtxt(EXTERNAL / f"mukca_sockets/panda_3/frontright/hole_{h}.csv", delimiter=",") for h in (0, 1)])
     a, b = tool_points(plain, effective_joints(plain, held)), tool_points(hand, effective_joints(hand, held))
     T, _ = fit_rigid_transform(a, b)
@@ -279,7 +287,7 @@ def test_tiago_cv_model_is_trusted_and_below_figaroh(real):
     """The scored TIAGo model (select: cv, compliance: true): the 5-fold CV on the training file
     picks the full geometry with compliance and the evidence's prior; the model is trusted (its
     large arm_5 zero is a note, not a slide) and its BL RMSE without re-registration is below
-    FIGAROH full_params' 3.07 / 2.83 / 2.44 mm (measured 2.92 / 2.69 / 2.37)."""
+    FIGAROH full_params. 3.07 / 2.83 / 2.44 mm (measured 2.91 / 2.68 / 2.36)."""
     src = yaml.safe_load((real["root"] / "reports/tiago/tiago_cv/model.yaml").read_text())["source"]
     assert src["selection"]["best"] == "full geometry + compliance, prior from the evidence"
     assert src["prior"]["from"] == "evidence" and src["trusted"], src["warnings"]

@@ -2,7 +2,8 @@
 around the start model (METHOD.md §5 "a prior", MacKay's evidence framework).
 
 The DH deviations δ = x − x_start of one kind share one prior 1σ: the lengths (a_i, d_i), the
-twists (α_i) and the joint offsets (θ_i). For the linearised problem ``y = J δ + e``,
+twists (α_i) and the joint offsets (θ_i); so do the joint compliances c_i of a compliant fit
+(around the rigid robot, c = 0). For the linearised problem ``y = J δ + e``,
 ``e ~ N(0, s² I)``, ``δ_g ~ N(0, σ_g² I)``, the marginal likelihood ``p(y | σ)`` is stationary where
 
     σ_g² = |δ̂_g|² / γ_g,     γ_g = Σ_{i ∈ g} (1 − C_ii / σ_g²)
@@ -17,8 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 
-#: the parameter kinds that share one prior 1σ (m for lengths, rad for twists and offsets)
-GROUPS = {"a": "length", "d": "length", "alpha": "twist", "theta": "offset"}
+#: the parameter kinds that share one prior 1σ (m for lengths, rad for twists and offsets,
+#: rad/N·m for the joint compliances ``c<i>``, whose start is the rigid robot, 0)
+GROUPS = {"a": "length", "d": "length", "alpha": "twist", "theta": "offset", "c": "compliance"}
 #: bounds of a group's 1σ: below SIGMA_MIN the parameters are effectively held, above SIGMA_MAX
 #: the prior is effectively flat (m or rad)
 SIGMA_MIN, SIGMA_MAX = 1e-7, 1.0
@@ -27,7 +29,7 @@ SIGMA_START = 1e-3
 
 
 def prior_group(name: str) -> str | None:
-    """The evidence group of a parameter name (``None``: no prior — base, tool, compliance)."""
+    """The evidence group of a parameter name (``None``: no prior — base, tool points)."""
     return GROUPS.get(name.rstrip("0123456789"))
 
 

@@ -581,11 +581,12 @@ def dataset_report(catalog, ds: str, models: list[dict], stats: pd.DataFrame, fi
         lines.append("- verdict: " + extra["verdict"].split(":", 1)[-1].strip() if ":" in extra["verdict"] else extra["verdict"])
     prior = (_pooled(models) or {}).get("prior")
     if prior and prior.get("from") == "evidence":
+        text = {"length": lambda v: f"{v * MM:.3g} mm on the DH lengths",
+                "twist": lambda v: f"{np.degrees(v):.3g}° on the twists",
+                "offset": lambda v: f"{np.degrees(v):.3g}° on the joint offsets",
+                "compliance": lambda v: f"{v * 1e3:.3g} mrad/N·m on the joint compliances (around the rigid robot)"}
         lines.append("- prior (MAP around nominal, 1σ chosen by the evidence of the training data): "
-                     + ", ".join(f"{prior[g] * MM:.3g} mm on the DH lengths" if g == "length" else
-                                 f"{np.degrees(prior[g]):.3g}° on the {'twists' if g == 'twist' else 'joint offsets'}"
-                                 for g in ("length", "twist", "offset") if g in prior)
-                     + "; the σ below are posterior")
+                     + ", ".join(text[g](prior[g]) for g in text if g in prior) + "; the σ below are posterior")
     elif prior:
         lines.append(f"- prior (MAP around nominal, 1σ): {prior['length'] * MM:g} mm on the DH lengths, "
                      f"{np.degrees(prior['angle']):g}° on the DH angles"
