@@ -152,6 +152,13 @@ def test_error_series_and_arrows_are_the_validation_errors(project):
         assert series["rows"] == len(keep) == min(len(e), R.MAX_ERRORS)
         assert column(series, R.SAMPLE) == keep.tolist()
         np.testing.assert_allclose(np.concatenate(column(series, "Scalars:scalars")), e[keep])
+        own = f"/errors/sph_P2_r1/{label}/own_1sigma"          # the model's own 1σ; none for the nominal
+        if label == "nominal":
+            assert own not in rrd
+        else:
+            sig = df[(df.validation == "sph_P2_r1") & (df.model == label)]["sigma"].to_numpy()
+            assert column(rrd[own], R.SAMPLE) == keep.tolist()
+            np.testing.assert_allclose(np.concatenate(column(rrd[own], "Scalars:scalars")), sig[keep])
     # the arrows are what validation measured: ‖predicted − target‖ = error, ×ARROW_SCALE, ending on the target
     pooled = next(m for m in load_yaml_payload(ctx, "P1")["models"] if m["label"] == "pooled")
     from cobot_calib.tasks.validate import validation_points    # recomputed here, independently of the recording

@@ -392,6 +392,9 @@ def validation_streams(rec, ctx, entry: str, payload: dict, nominal_errors, erro
             keep = decimate(len(g), MAX_ERRORS)
             p = f"/errors/{e}/{part(label)}"
             counts[p] = log_scalars(rec, p, SAMPLE, keep, g["error"].to_numpy()[keep], sequence=True)
+            sigma = g["sigma"].to_numpy(float)[keep] if "sigma" in g else np.zeros(0)
+            if np.isfinite(sigma).any():           # the model's own prediction 1σ on the same samples
+                counts[f"{p}/own_1sigma"] = log_scalars(rec, f"{p}/own_1sigma", SAMPLE, keep, sigma, sequence=True)
             if len(keep) < len(g):
                 notes.append(f"errors on `{entry}` ({label}): {len(keep)} of {len(g)} samples")
     pooled = _pooled(payload)
@@ -560,6 +563,7 @@ def write_recording(ctx, payload: dict, path: str | Path | None = None, nominal_
         if not f.exists():
             return None
         cols = ["validation", "model", "session", "error", "px", "py", "pz", "tx", "ty", "tz"]
+        cols += [c for c in ("sigma",) if c in pq.read_schema(f).names]
         return pq.read_table(f, columns=cols, read_dictionary=["validation", "model", "session"]).to_pandas()
 
     def scored_of(name):
