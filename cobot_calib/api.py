@@ -24,8 +24,8 @@ from cobot_calib.kinematics.gravity import Inertials, effective_joints, inertial
 from cobot_calib.io.models import load_model, write_model_yaml
 
 __all__ = ["identify_mocap", "identify_closed_chain", "evaluate_mocap", "evaluate_closed_chain",
-           "Identification", "RobotModel", "load_model", "fk", "tool_points", "write_model_yaml",
-           "spread_samples", "effective_joints", "predicted_points"]
+           "prediction_sigmas", "Identification", "RobotModel", "load_model", "fk", "tool_points",
+           "write_model_yaml", "spread_samples", "effective_joints", "predicted_points"]
 
 
 def _model(robot) -> RobotModel:
@@ -104,3 +104,15 @@ def evaluate_closed_chain(model, q, socket, distances=()) -> dict:
     e = closed_chain_errors(m, q, socket)
     centres = socket_centres(predicted_points(m, q)[:, 0], socket)
     return {**error_stats(e), "errors": e, "distances": distance_errors(centres, distances)}
+
+
+def prediction_sigmas(res: Identification, q, *, socket=None) -> np.ndarray:
+    """``(N, k)`` the 1σ (m) of ``res.model``'s predicted tool points at the joints ``q``: its
+    posterior covariance (every free parameter, compliances included) propagated linearly
+    (:func:`cobot_calib.identify.uncertainty.point_sigmas`). ``socket`` ``(N,)``: each socket's
+    mean displacement removed (what the spread about a socket's predicted centre sees)."""
+    from cobot_calib.identify.uncertainty import covariance, point_sigmas
+
+    cov = covariance(res.free_std(), np.asarray(res.correlation))
+    return point_sigmas(res.model, list(res.free), cov, np.asarray(q, float),
+                        groups=None if socket is None else np.asarray(socket))

@@ -275,6 +275,10 @@ def test_validation_counts_postures_beyond_the_training_range(project):
     assert out.returncode == 0, out.stderr
     line = next(ln for ln in out.stdout.splitlines() if ln.startswith("sph_P2_r2"))
     assert "beyond training range" in out.stdout and f"{beyond.mean() * 100:5.0f} %" in line
+    # and the model's own 1σ there, from the covariance model.yaml carries (source.covariance)
+    cov = yaml.safe_load((project / "reports/P2ev/model.yaml").read_text())["source"]["covariance"]
+    assert len(cov["parameters"]) == len(cov["std"]) == len(cov["correlation"]) > 20
+    assert f"{row.sigma_rms * 1e3:8.3f}" in line
     # and `pipeline check` says it before any identification, from the raw joint logs
     from cobot_calib.report.check import check
     (name, lines, _), = check(["P2ev"], raw=project / "raw", config=project / "pipeline.yaml",

@@ -182,6 +182,24 @@ def test_mukca_plain_gauge_predicts_as_the_hand_written_one(real):
     assert np.abs(transform_points(T, a) - b).max() < 0.02e-3
 
 
+def test_mukca_own_sigma_survives_the_model_file(real):
+    """A single-placement model's own 1σ on a held-out placement, as validation gives it
+    (posterior covariance propagated, socket centres removed), is what `pipeline evaluate`
+    computes from the exported model.yaml alone (source.covariance), and it is of the size of
+    the held-out error (its forecast, docs/real_data.md §3), not zero."""
+    from cobot_calib.tasks.evaluate import evaluate
+    root = real["root"]
+    rows = evaluate(root / "reports/mukca_panda_3/panda_3__backleft/model.yaml", "panda_3__frontright",
+                    config=root / "configs/mukca_panda_3.yaml", raw=root / "raw",
+                    processed=root / "processed/mukca_panda_3")
+    n = np.array([r["n"] for r in rows])
+    from_file = np.sqrt(np.sum(n * np.array([r["sigma_rms"] for r in rows]) ** 2) / n.sum())
+    stats = summary(real, "mukca_panda_3")
+    s = stats[(stats.dataset == "panda_3__backleft") & (stats.validation == "panda_3__frontright")].iloc[0]
+    assert from_file == pytest.approx(s.sigma_rms, rel=1e-6)
+    assert 0.03e-3 < s.sigma_rms < s.rms
+
+
 def test_mukca_calibration_is_robot_specific(real):
     """Negative control: the panda_3 model on another robot's data (panda_2) stays millimetres
     off (it removes only the error these Panda setups share), >10× worse than on panda_3 itself."""

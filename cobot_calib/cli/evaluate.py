@@ -20,13 +20,15 @@ def evaluate_command(model_path, on, config, raw, processed):
     rows = evaluate(model_path, on, config, raw, processed)
     click.echo(f"model {model_path} on {on} — position error (mm)")
     ranged = any("outside_share" in r for r in rows)
+    own = any("sigma_rms" in r for r in rows)
     click.echo(f"{'session':<24} {'samples':>8} {'mean':>8} {'std':>8} {'max':>8}"
+               + (f" {'own 1σ':>8}" if own else "")
                + ("  beyond training range (RMS inside / outside)" if ranged else ""))
     for r in rows:
-        extra = ""
+        extra = f" {r.get('sigma_rms', float('nan')) * 1e3:8.3f}".replace("nan", "  —") if own else ""
         if ranged and r["n"]:
-            extra = (f"  {r['outside_share'] * 100:5.0f} %  ({r['rms_inside'] * 1e3:.3f} / "
-                     f"{r['rms_outside'] * 1e3:.3f})").replace("nan", "—")
+            extra += (f"  {r['outside_share'] * 100:5.0f} %  ({r['rms_inside'] * 1e3:.3f} / "
+                      f"{r['rms_outside'] * 1e3:.3f})").replace("nan", "—")
         click.echo(f"{r['session']:<24} {r['n']:>8} {r['mean'] * 1e3:8.3f} {r['std'] * 1e3:8.3f} {r['max'] * 1e3:8.3f}"
                    + extra)
     allv = [r for r in rows if r["n"]]

@@ -309,7 +309,8 @@ def fit_least_squares(catalog, name: str, spec, root=None) -> list[Fitted]:
                                      "units": "rad/N·m (m/N prismatic); q_eff = q + c·τ(q)"}}
                      if res.compliance is not None else {}),
                   **({"selection": {k: v for k, v in selection.items()}} if selection and label == "pooled" else {}),
-                  "joint_range": _joint_range_yaml(record.joint_range)}
+                  "joint_range": _joint_range_yaml(record.joint_range),
+                  "covariance": _covariance_yaml(record)}
         table = parameters_frame(name, label, res.start, res.model, res.std, res.free, ident.fixed)
         out.append(Fitted(label, res.model, table, record, std, source))
     return out
@@ -325,6 +326,16 @@ def _joint_range_yaml(joint_range: tuple) -> dict:
     counts the postures beyond it, METHOD.md §6)."""
     lo, hi = np.asarray(joint_range, float).T
     return {"min": lo.tolist(), "max": hi.tolist(), "units": "rad (m prismatic)"}
+
+
+def _covariance_yaml(record: ModelRecord) -> dict:
+    """``model.yaml``'s ``source.covariance``: the posterior covariance of the free parameters as
+    their names, 1σ (SI; null where unknown) and correlation matrix — what a consumer needs to
+    propagate the model's uncertainty to any posture (``pipeline evaluate``,
+    :func:`cobot_calib.api.prediction_sigma`)."""
+    return {"parameters": list(record.free),
+            "std": [None if not np.isfinite(v) else float(v) for v in record.free_std],
+            "correlation": [[float(v) for v in row] for row in record.correlation]}
 
 
 # --------------------------------------------------------------------------- geometric

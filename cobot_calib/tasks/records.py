@@ -100,7 +100,8 @@ class ModelRecord:
                    else tuple(tuple(r) for r in src["tool_nominal"]),
                    trusted=bool(src.get("trusted", True)), warnings=tuple(src.get("warnings") or ()),
                    joint_range=None if not src.get("joint_range") else
-                   tuple(zip(src["joint_range"]["min"], src["joint_range"]["max"])))
+                   tuple(zip(src["joint_range"]["min"], src["joint_range"]["max"])),
+                   **_covariance_fields(src.get("covariance")))
 
     # -- read-only mapping access for generic formatting ----------------------------------
     def __getitem__(self, key: str):
@@ -114,6 +115,15 @@ class ModelRecord:
 
     def replace(self, **kw) -> "ModelRecord":
         return dataclasses.replace(self, **kw)
+
+
+def _covariance_fields(cov: dict | None) -> dict:
+    """``free``, ``free_std``, ``correlation`` of a record from model.yaml's ``source.covariance``."""
+    if not cov or not cov.get("parameters"):
+        return {}
+    return {"free": tuple(cov["parameters"]),
+            "free_std": tuple(math.nan if v is None else float(v) for v in cov["std"]),
+            "correlation": tuple(tuple(float(x) for x in row) for row in cov["correlation"])}
 
 
 NOMINAL = ModelRecord(label="nominal", frame="nominal", method="nominal")

@@ -173,14 +173,18 @@ def window_rotations(catalog, session: str) -> np.ndarray | None:
 
 def evaluate_on_session(catalog, model: RobotModel, session: str, record: ModelRecord) -> dict:
     """The position-error statistics (m) of ``model`` on one recorded session
-    (‖predicted − target‖ of :func:`validation_points`) and, when the model records its
-    training range, the share of samples beyond it and the RMS error inside / outside."""
+    (‖predicted − target‖ of :func:`validation_points`); when the model records its training
+    range, the share of samples beyond it and the RMS error inside / outside; when it records
+    its covariance, ``sigma_rms``, its own prediction 1σ there (:func:`predicted_sigmas`)."""
     g = validation_points(catalog, model, session, record.frame, record.tool_nominal, record.align)
     e = np.linalg.norm(g["predicted"] - g["target"], axis=-1)
     out = V.error_stats(e)
     if record.joint_range:
         outside = np.repeat(V.joints_outside(g["q"], record.joint_range, model.prismatic), e.shape[1])
         out.update(V.inside_outside_stats(e.ravel(), outside))
+    sig = predicted_sigmas(record, g)
+    if sig is not None and np.isfinite(sig).any():
+        out["sigma_rms"] = float(np.sqrt(np.mean(sig ** 2)))
     return out
 
 
