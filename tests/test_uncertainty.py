@@ -173,10 +173,11 @@ def test_point_sigmas_match_monte_carlo_with_compliance_and_sockets(seed, centre
 
 def test_closed_chain_models_predict_their_held_out_spread():
     """Over noise draws on two training sockets, each identified closed-chain model's own 1σ on
-    a held-out socket (:func:`point_sigmas`, socket centre removed) equals the RMS spread its
+    a held-out socket (``api.prediction_sigmas`` → :func:`point_sigmas`, socket centre removed) equals the RMS spread its
     predictions there actually have about their centre (the true points all coincide, so that
     spread is the model's error alone)."""
     from synthetic import socket_configurations
+    from cobot_calib import api
     from cobot_calib.identify.validation import closed_chain_errors
     truth = perturbed(NOMINAL, seed=21)
     centres = np.array([[0.45, -0.1, 0.3], [0.45, 0.15, 0.3]])
@@ -189,7 +190,6 @@ def test_closed_chain_models_predict_their_held_out_spread():
     for _ in range(12):
         qn = q + rng.normal(0, sigma / 0.8, q.shape)          # joint noise: ~0.2 mm at the ball
         r = identify(NOMINAL, Measurements(qn, socket=socket, distances=((0, 1, D),)))
-        C = U.covariance(r.free_std(), np.asarray(r.correlation))
-        predicted.append(np.mean(U.point_sigmas(r.model, r.free, C, held, groups=np.zeros(len(held))) ** 2))
+        predicted.append(np.mean(api.prediction_sigmas(r, held, socket=np.zeros(len(held), int)) ** 2))
         spread.append(np.mean(closed_chain_errors(r.model, held, np.zeros(len(held), int)) ** 2))
     assert np.sqrt(np.mean(spread)) == pytest.approx(np.sqrt(np.mean(predicted)), rel=0.25)
