@@ -146,6 +146,27 @@ def test_check_suggests_select_cv_for_a_small_dataset(monkeypatch, tmp_path):
         assert any("select: cv" in w for w in warns) == expect, (select, rows, warns)
 
 
+def test_check_suggests_a_prior_for_poor_coverage_unless_cv_chooses(monkeypatch, tmp_path):
+    """Poor coverage: `pipeline check` suggests a prior, except when the dataset already lets
+    cross-validation choose among prior strengths (`select: cv`) or has a prior."""
+    from types import SimpleNamespace
+
+    from cobot_calib.report import check as C
+
+    panda = load_model("panda")
+    monkeypatch.setattr(C, "load_session", lambda catalog, s: SimpleNamespace(robot="panda", kind="static"))
+    monkeypatch.setattr(C, "session_model", lambda spec: panda)
+    monkeypatch.setattr(C, "read_samples", lambda catalog, s, spec, model: SimpleNamespace(
+        q=panda.random_configurations(5000, rng=0), time=None))
+    monkeypatch.setattr(C, "coverage_section", lambda model, q, thr, why, warns, png, title:
+                        warns.append("poor joint coverage (< 70 % of the range): joint1") or [])
+    for select, prior, expect in ((None, None, True), ("cv", None, False), (None, "evidence", False)):
+        cfg = SimpleNamespace(datasets={"T": DatasetSpec(method="mocap", sessions=["t"], select=select, prior=prior)},
+                              validation=[])
+        _, warns = C.check_dataset(None, cfg, "T", tmp_path)
+        assert any("give the dataset a prior" in w for w in warns) == expect, (select, prior, warns)
+
+
 def test_prior_record_says_which_prior_the_model_had():
     """The record's prior is the evidence's groups, the dataset's prior, or — under select: cv —
     the winner's own (none when the winner has none, whatever the dataset's prior)."""

@@ -175,7 +175,8 @@ def check_dataset(catalog, cfg, name: str, out_dir: Path) -> tuple[list[str], li
     lines = [f"# Dataset check: {name}", "", f"- method {spec.method}, {len(spec.sessions)} sessions, {len(q)} samples"]
     lines += coverage_section(model, q, thr, why, warns, out_dir / f"{name}_coverage.png",
                               f"{name}: pooled joint coverage")
-    if warns and spec.method in ("closed_chain", "mocap") and spec.prior is None:
+    # (select: cv already weighs prior strengths on the training data)
+    if warns and spec.method in ("closed_chain", "mocap") and spec.prior is None and spec.select is None:
         warns.append("with this coverage the fit may follow the noise: record more motion, or give the dataset "
                      "a prior around nominal (`prior: evidence` lets these data choose its strength, or "
                      "`prior: {length: <m>, angle: <rad>}`, the robot's tolerances; README, Prior)")
