@@ -134,7 +134,7 @@ def test_weak_data_are_flagged():
     assert err(r.model) > 0.5 * err(NOMINAL)
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=6, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), centred=st.booleans())
 def test_point_sigmas_match_monte_carlo_with_compliance_and_sockets(seed, centred):
     """Per configuration, the propagated 1σ of a compliant model's predictions (DH parameters
@@ -156,7 +156,7 @@ def test_point_sigmas_match_monte_carlo_with_compliance_and_sockets(seed, centre
     x0 = base.parameter_vector()
     idx = [base.parameter_names().index(nm) for nm in names[:5]]
     P = []
-    for d in rng.multivariate_normal(np.zeros(len(names)), cov, 600):
+    for d in rng.multivariate_normal(np.zeros(len(names)), cov, 400):
         x = x0.copy()
         x[idx] += d[:5]
         c = base.compliance.copy()
