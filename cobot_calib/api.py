@@ -109,10 +109,9 @@ def evaluate_closed_chain(model, q, socket, distances=()) -> dict:
 def prediction_sigmas(res: Identification, q, *, socket=None) -> np.ndarray:
     """``(N, k)`` the 1σ (m) of ``res.model``'s predicted tool points at the joints ``q``: its
     posterior covariance (every free parameter, compliances included) propagated linearly
-    (:func:`cobot_calib.identify.uncertainty.point_sigmas`). ``socket`` ``(N,)``: each socket's
+    (:func:`cobot_calib.identify.uncertainty.posterior_point_sigmas`). ``socket`` ``(N,)``: each socket's
     mean displacement removed (what the spread about a socket's predicted centre sees)."""
-    from cobot_calib.identify.uncertainty import covariance, point_sigmas
+    from cobot_calib.identify.uncertainty import posterior_point_sigmas
 
-    cov = covariance(res.free_std(), np.asarray(res.correlation))
-    return point_sigmas(res.model, list(res.free), cov, np.asarray(q, float),
-                        groups=None if socket is None else np.asarray(socket))
+    return posterior_point_sigmas(res.model, list(res.free), res.free_std(), res.correlation, np.asarray(q, float),
+                                  groups=None if socket is None else np.asarray(socket))

@@ -333,7 +333,7 @@ class DatasetSpec(Strict):
     loss: Literal["linear", "soft_l1", "huber", "cauchy"] = "linear"
     max_samples: int | None = Field(default=None, gt=0)
     # closed_chain / mocap: MAP with this prior around nominal, or "evidence": its 1σ (DH lengths,
-    # twists, joint offsets) chosen by the training data's evidence (identify/evidence.py)
+    # twists, joint offsets, compliances) chosen by the training data's evidence (identify/evidence.py)
     prior: Prior | Literal["evidence"] | None = None
     # closed_chain / mocap: joint compliance under gravity (true: every joint; or joint names)
     compliance: bool | list[str] = False

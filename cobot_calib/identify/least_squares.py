@@ -106,10 +106,13 @@ class Identification:
     def free_std(self) -> np.ndarray:
         """``(len(free),)`` the 1σ of every free parameter, in the order of ``free`` and of
         ``correlation`` (a compliance ``c<i>`` from ``compliance_std``; NaN where unknown)."""
+        from cobot_calib.kinematics.gravity import compliance_joint
+
         out = []
         for nm in self.free:
-            if nm[:1] == "c" and nm[1:].isdigit():
-                v = None if self.compliance_std is None else self.compliance_std[int(nm[1:]) - 1]
+            j = compliance_joint(nm)
+            if j is not None:
+                v = None if self.compliance_std is None else self.compliance_std[j]
             else:
                 v = self.std.get(nm)
             out.append(np.nan if v is None else float(v))
@@ -351,9 +354,10 @@ def identify(start: RobotModel, meas: Measurements, *, fix=(), identify_base: bo
     manufacturing tolerance; :func:`prior_sigmas`); the fit is then the maximum a posteriori
     estimate, the data weighed by the residual variance of the unregularised fit (correlation-inflated), and the
     reported σ are the posterior ones. The identifiability (what is fixed) is still the data's.
-    ``prior="evidence"``: the prior 1σ of the DH lengths, twists and joint offsets (one each) are
-    those that maximise the evidence of the training data (:mod:`cobot_calib.identify.evidence`);
-    ``res.prior`` holds the per-parameter 1σ found, ``res.prior_groups`` the three values.
+    ``prior="evidence"``: the prior 1σ of the DH lengths, twists and joint offsets, and of the
+    joint compliances of a compliant fit (one each), are those that maximise the evidence of the
+    training data (:mod:`cobot_calib.identify.evidence`); ``res.prior`` holds the per-parameter
+    1σ found, ``res.prior_groups`` the one per group.
 
     ``register`` (mocap with ``identify_base``, no base or tool parameter fixed): the start's
     world→base transform and tool points are found from the data first
@@ -610,7 +614,8 @@ def _workspace_check(res: Identification, cov: np.ndarray, rigid_free: bool) -> 
     res.workspace_correction = corr = U.correction_rms(res.start, res.model, q, rigid_free)
     if not np.all(np.isfinite(cov)):
         return
-    geo = [j for j, nm in enumerate(res.free) if not (nm[:1] == "c" and nm[1:].isdigit())]   # no compliances
+    from cobot_calib.kinematics.gravity import compliance_joint
+    geo = [j for j, nm in enumerate(res.free) if compliance_joint(nm) is None]   # no compliances
     res.workspace_sigma = sig = U.prediction_sigma(res.model, [res.free[j] for j in geo], cov[np.ix_(geo, geo)],
                                                    q, rigid_free)
     if res.start_from != "given" and not any(nm.rstrip("0123456789") in ("a", "d", "alpha", "theta")

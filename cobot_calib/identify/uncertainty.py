@@ -63,7 +63,7 @@ def point_sigmas(model: RobotModel, names: list[str], cov: np.ndarray, q: np.nda
     whole set (a model registered to the data, a closed chain); ``groups`` ``(N,)``, each
     group's mean displacement (a socket's centre is the mean of its predictions, so a common
     shift of one socket's points is no error of the spread about it)."""
-    from cobot_calib.kinematics.gravity import effective_joints, gravity_torques, inertials_of
+    from cobot_calib.kinematics.gravity import compliance_joint, effective_joints, gravity_torques, inertials_of
 
     q = np.asarray(q, float)
     q_eff = effective_joints(model, q)
@@ -72,8 +72,8 @@ def point_sigmas(model: RobotModel, names: list[str], cov: np.ndarray, q: np.nda
     cols = []
     tau = None
     for nm in names:
-        if nm[:1] == "c" and nm[1:].isdigit():                 # a joint compliance: ∂p/∂c_i = ∂p/∂q_i · τ_i
-            i = int(nm[1:]) - 1
+        i = compliance_joint(nm)
+        if i is not None:                                      # a joint compliance: ∂p/∂c_i = ∂p/∂q_i · τ_i
             tau = gravity_torques(model, q_eff, inertials_of(model)) if tau is None else tau
             joint = all_names.index(f"{'d' if model.prismatic[i] else 'theta'}{i + 1}")
             cols.append(J[..., joint] * tau[:, i, None, None])
@@ -104,6 +104,21 @@ def covariance(std: np.ndarray, correlation: np.ndarray) -> np.ndarray:
     """The covariance of parameters with 1σ ``std`` and ``correlation`` matrix."""
     s = np.asarray(std, float)
     return np.asarray(correlation, float) * np.outer(s, s)
+
+
+def posterior_point_sigmas(model: RobotModel, free, std, correlation, q: np.ndarray, rigid_free: bool = False,
+                           groups: np.ndarray | None = None, drop=lambda name: False) -> np.ndarray:
+    """:func:`point_sigmas` of a fit's posterior: its ``free`` parameters with 1σ ``std`` and
+    their ``correlation`` matrix. Left out: parameters whose 1σ is unknown, that are neither
+    parameters of ``model`` nor compliances, and those ``drop(name)`` names."""
+    from cobot_calib.kinematics.gravity import compliance_joint
+
+    std, R = np.asarray(std, float), np.asarray(correlation, float)
+    names = model.parameter_names()
+    keep = [i for i, nm in enumerate(free) if np.isfinite(std[i])
+            and (nm in names or compliance_joint(nm) is not None) and not drop(nm)]
+    return point_sigmas(model, [free[i] for i in keep], covariance(std[keep], R[np.ix_(keep, keep)]), q,
+                        rigid_free=rigid_free, groups=groups)
 
 
 def correction_rms(start: RobotModel, model: RobotModel, q: np.ndarray, rigid_free: bool = False) -> float:

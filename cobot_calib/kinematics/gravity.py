@@ -179,6 +179,12 @@ def commanded_joints(model: RobotModel, q_eff, iterations: int = 50, tol: float 
     return q
 
 
+def compliance_joint(name: str) -> int | None:
+    """The 0-based joint of an identification parameter named ``c<i>`` (joint i's compliance,
+    next to the DH, tool and base parameters of :meth:`RobotModel.parameter_names`), else None."""
+    return int(name[1:]) - 1 if name[:1] == "c" and name[1:].isdigit() else None
+
+
 def with_compliance(model: RobotModel, compliance, inertials: Inertials) -> RobotModel:
     """``model`` carrying ``compliance`` and the gravity of ``inertials``; its own inertials are
     replaced by the masses and centres of ``inertials`` (inertia tensors unknown: NaN) only where

@@ -332,7 +332,7 @@ def _covariance_yaml(record: ModelRecord) -> dict:
     """``model.yaml``'s ``source.covariance``: the posterior covariance of the free parameters as
     their names, 1σ (SI; null where unknown) and correlation matrix — what a consumer needs to
     propagate the model's uncertainty to any posture (``pipeline evaluate``,
-    :func:`cobot_calib.api.prediction_sigma`)."""
+    :func:`cobot_calib.api.prediction_sigmas`)."""
     return {"parameters": list(record.free),
             "std": [None if not np.isfinite(v) else float(v) for v in record.free_std],
             "correlation": [[float(v) for v in row] for row in record.correlation]}

@@ -142,15 +142,32 @@ def predicted_sigmas(rec: ModelRecord, g: dict) -> np.ndarray | None:
     a covariance (the nominal, geometric models)."""
     if not rec.free or len(rec.free_std) != len(rec.free):
         return None
-    std, R = np.asarray(rec.free_std, float), np.asarray(rec.correlation, float)
-    names = g["model"].parameter_names()
-    keep = [i for i, nm in enumerate(rec.free) if np.isfinite(std[i])
-            and (nm in names or (nm[:1] == "c" and nm[1:].isdigit()))
-            and not (g["other_tool"] and nm.startswith("tool"))]
-    cov = U.covariance(std[keep], R[np.ix_(keep, keep)])
     groups = np.zeros(len(g["q"])) if g["kind"] == "sphere" else None
-    return U.point_sigmas(g["model"], [rec.free[i] for i in keep], cov, g["q"], rigid_free=g["aligned"],
-                          groups=groups).ravel()
+    return U.posterior_point_sigmas(g["model"], rec.free, rec.free_std, rec.correlation, g["q"],
+                                    rigid_free=g["aligned"], groups=groups,
+                                    drop=lambda nm: g["other_tool"] and nm.startswith("tool")).ravel()
+
+
+def sample_scores(rec: ModelRecord, model: RobotModel, g: dict) -> dict:
+    """Per sample ``(N·k,)`` of :func:`validation_points` ``g``: the position ``error`` (m), the
+    joints ``outside`` the model's training range (``None``: the model records none) and its own
+    1σ ``sigma`` (:func:`predicted_sigmas`; ``None``: no covariance)."""
+    k = g["predicted"].shape[1]                       # tool points per configuration
+    return {"error": np.linalg.norm(g["predicted"] - g["target"], axis=-1).ravel(),
+            "outside": np.repeat(V.joints_outside(g["q"], rec.joint_range, model.prismatic), k)
+            if rec.joint_range else None,
+            "sigma": predicted_sigmas(rec, g)}
+
+
+def score_stats(error: np.ndarray, outside: np.ndarray | None = None, sigma: np.ndarray | None = None) -> dict:
+    """The error statistics of :func:`sample_scores`' samples, with — where known — the share
+    beyond the training range and the RMS inside / outside, and ``sigma_rms``."""
+    out = V.error_stats(error)
+    if outside is not None:
+        out.update(V.inside_outside_stats(error, outside))
+    if sigma is not None and np.isfinite(sigma).any():
+        out["sigma_rms"] = float(np.sqrt(np.mean(sigma ** 2)))
+    return out
 
 
 def window_rotations(catalog, session: str) -> np.ndarray | None:
@@ -177,15 +194,7 @@ def evaluate_on_session(catalog, model: RobotModel, session: str, record: ModelR
     range, the share of samples beyond it and the RMS error inside / outside; when it records
     its covariance, ``sigma_rms``, its own prediction 1σ there (:func:`predicted_sigmas`)."""
     g = validation_points(catalog, model, session, record.frame, record.tool_nominal, record.align)
-    e = np.linalg.norm(g["predicted"] - g["target"], axis=-1)
-    out = V.error_stats(e)
-    if record.joint_range:
-        outside = np.repeat(V.joints_outside(g["q"], record.joint_range, model.prismatic), e.shape[1])
-        out.update(V.inside_outside_stats(e.ravel(), outside))
-    sig = predicted_sigmas(record, g)
-    if sig is not None and np.isfinite(sig).any():
-        out["sigma_rms"] = float(np.sqrt(np.mean(sig ** 2)))
-    return out
+    return score_stats(**sample_scores(record, model, g))
 
 
 def _entry_distances(catalog, scope: Scope, entry: str):
@@ -208,15 +217,14 @@ def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str]
         model = load_model(rec.model_yaml) if rec.model_yaml else session_model(spec)
         g = validation_points(catalog, model, s, rec.frame, rec.tool_nominal, rec.align or "auto")
         pred, target = g["predicted"].reshape(-1, 3), np.asarray(g["target"]).reshape(-1, 3)
-        e = np.linalg.norm(pred - target, axis=-1)
+        sc = sample_scores(rec, model, g)
+        e = sc["error"]
         errs.append(e)
         k = g["predicted"].shape[1]                   # tool points per configuration
         # joints beyond the model's training range per sample (null: a model without one, the nominal)
-        outside = (pd.array(np.repeat(V.joints_outside(g["q"], rec.joint_range, model.prismatic), k), dtype="Int8")
-                   if rec.joint_range else pd.array([pd.NA] * len(e), dtype="Int8"))
-        outs.append(outside)
-        sig = predicted_sigmas(rec, g)
-        sig = np.full(len(e), np.nan) if sig is None else sig
+        outside = pd.array(sc["outside"] if sc["outside"] is not None else [pd.NA] * len(e), dtype="Int8")
+        outs.append(sc["outside"])
+        sig = np.full(len(e), np.nan) if sc["sigma"] is None else sc["sigma"]
         sigs.append(sig)
         sm = g["model"]
         scored.append({"dataset": name, "model": rec.label, "validation": entry, "session": s,
@@ -241,13 +249,12 @@ def _score(catalog, name: str, rec: ModelRecord, entry: str, sessions: list[str]
                               "point_a": names[d["a"]], "point_b": names[d["b"]],
                               **{k: d[k] for k in ("known", "predicted", "error")}})
     rs = V.error_stats(np.concatenate(rot_errs))
-    e = np.concatenate(errs)
-    ranged = (V.inside_outside_stats(e, np.concatenate([o.to_numpy(int) for o in outs])) if rec.joint_range
-              else dict.fromkeys(("outside_share", "rms_inside", "rms_outside"), float("nan")))
-    sig = np.concatenate(sigs)
-    return {"dataset": name, "model": rec.label, "validation": entry, **V.error_stats(e),
-            "rot_mean": rs["mean"], "rot_max": rs["max"], "rot_rms": rs["rms"], **ranged,
-            "sigma_rms": float(np.sqrt(np.mean(sig ** 2))) if np.isfinite(sig).any() else float("nan")}
+    stats = score_stats(np.concatenate(errs), np.concatenate(outs) if rec.joint_range else None, np.concatenate(sigs))
+    optional = ("outside_share", "rms_inside", "rms_outside", "sigma_rms")     # NaN where not known
+    return {"dataset": name, "model": rec.label, "validation": entry,
+            **{k: v for k, v in stats.items() if k not in optional},
+            "rot_mean": rs["mean"], "rot_max": rs["max"], "rot_rms": rs["rms"],
+            **{k: stats.get(k, float("nan")) for k in optional}}
 
 
 def validate(ctx, task, *upstream):
